@@ -1,0 +1,30 @@
+"""Plain configuration of the SiamTPN network."""
+from dataclasses import dataclass, field
+from typing import Tuple
+
+
+@dataclass(frozen=True)
+class SiamTPNConfig:
+    """Sizes of every part of the network; the defaults are the official shufflenet_l345_192."""
+
+    stage_channels: Tuple[int, int, int, int] = (24, 116, 232, 464)
+    stage_repeats: Tuple[int, int, int] = (4, 8, 4)
+    width: int = 192
+    heads: int = 6
+    mlp_ratio: int = 4
+    neck_blocks: int = 2
+    self_pool: int = 2
+    p3_pool: int = 4
+    head_channels: int = 96
+    template_size: int = 80
+    search_size: int = 320
+    stride: int = 16
+    unused_blocks: Tuple[str, ...] = field(default=('block_l4_2', 'block_l4_3'))
+
+    def feature_size(self, input_size: int) -> int:
+        """Side of the P4 map (stride 16) for an input crop of `input_size` pixels."""
+        size = input_size
+        # conv1 (stride 2, pad 1, k3), maxpool (same), stage2, stage3: four stride-2 steps.
+        for _ in range(4):
+            size = (size - 1) // 2 + 1
+        return size

@@ -1,0 +1,46 @@
+"""Crops around the target, reproducing the official tracker's sampling exactly."""
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Crop:
+    """A square patch resized to `output_size`; `resize_factor` = output_size / crop side in pixels."""
+
+    patch: np.ndarray
+    resize_factor: float
+
+
+def crop_side(box_xywh: Sequence[float], factor: float) -> int:
+    """Side of the square crop: ceil(sqrt(w*h) * factor)."""
+    _, _, w, h = box_xywh
+    return int(math.ceil(math.sqrt(w * h) * factor))
+
+
+def sample_target(image: np.ndarray, box_xywh: Sequence[float], factor: float, output_size: int) -> Crop:
+    """Square crop centred on the box, zero padded outside the image, bilinear resized.
+
+    Like the official code, the right/bottom padding is one pixel too wide (`x2 - W + 1`), so the
+    image's last column/row becomes zeros whenever the crop reaches it.
+    """
+    x, y, w, h = box_xywh
+    side = crop_side(box_xywh, factor)
+    if side < 1:
+        raise ValueError('box too small to crop')
+    x1 = round(x + 0.5 * w - side * 0.5)
+    y1 = round(y + 0.5 * h - side * 0.5)
+    x2, y2 = x1 + side, y1 + side
+    height, width = image.shape[:2]
+    left, top = max(0, -x1), max(0, -y1)
+    right, bottom = max(x2 - width + 1, 0), max(y2 - height + 1, 0)
+    inner = image[y1 + top:y2 - bottom, x1 + left:x2 - right]
+    if inner.size == 0:
+        patch = np.zeros((output_size, output_size, image.shape[2]), dtype=image.dtype)
+    else:
+        padded = cv2.copyMakeBorder(inner, top, bottom, left, right, cv2.BORDER_CONSTANT, value=0)
+        patch = cv2.resize(padded, (output_size, output_size))
+    return Crop(patch, output_size / side)
