@@ -1,0 +1,75 @@
+#!/usr/bin/env bash
+# Create or update .venv: ROS 2 Jazzy wheels, torch and friends, vision_msgs built from msg/, and this
+# package installed the way colcon installs an ament_python package (executables in lib/siamtpn_ros).
+# Each step records a stamp of its inputs only after it succeeded, so a re-run skips finished steps
+# and redoes a step that failed or whose inputs changed.
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+VENV="${SIAMTPN_VENV:-$ROOT/.venv}"
+PY="$VENV/bin/python"
+STAMPS="$VENV/.siamtpn_stamps"
+BUILD="$ROOT/build"
+PYTHON="${PYTHON:-python3.11}"
+
+current_step=""
+on_error() {
+  echo "setup_env: step '$current_step' FAILED; see the output above. Re-run scripts/setup_env.sh after fixing it." >&2
+}
+trap on_error ERR
+
+step() { current_step="$1"; echo "==> [setup] $1"; }
+digest() { cat "$@" | sha256sum | cut -d' ' -f1; }
+is_done() { [ -f "$STAMPS/$1" ] && [ "$(cat "$STAMPS/$1")" = "$2" ]; }
+mark_done() { mkdir -p "$STAMPS"; echo "$2" > "$STAMPS/$1"; }
+
+step "virtual environment"
+if [ ! -x "$PY" ] || [ ! -f "$STAMPS/venv" ]; then
+  rm -rf "$VENV"
+  command -v "$PYTHON" >/dev/null || { echo "setup_env: $PYTHON not found (Python 3.11 is required)" >&2; false; }
+  "$PYTHON" -m venv "$VENV"
+  mark_done venv "$("$PY" --version)"
+fi
+
+step "python packages (requirements/base.txt)"
+req_digest="$(digest "$ROOT/requirements/base.txt")"
+if ! is_done requirements "$req_digest"; then
+  rm -f "$STAMPS/requirements" "$STAMPS/cmake-paths" "$STAMPS/vision_msgs"
+  # The machine's pip config names local index folders that may be absent: drop those warnings.
+  "$PY" -m pip install --disable-pip-version-check -q -r "$ROOT/requirements/base.txt" \
+    2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
+  mark_done requirements "$req_digest"
+fi
+
+step "rewrite build-machine paths in the wheels' CMake files"
+if ! is_done cmake-paths "$req_digest"; then
+  "$PY" "$ROOT/scripts/fix_wheel_cmake_paths.py" "$VENV"
+  mark_done cmake-paths "$req_digest"
+fi
+
+step "vision_msgs (CMake, from msg/vision_msgs)"
+msg_digest="$(digest "$ROOT"/msg/vision_msgs/CMakeLists.txt "$ROOT"/msg/vision_msgs/package.xml "$ROOT"/msg/vision_msgs/msg/*.msg)"
+if ! is_done vision_msgs "$msg_digest"; then
+  rm -rf "$BUILD/vision_msgs"
+  mkdir -p "$BUILD"
+  export AMENT_PREFIX_PATH="$VENV" CMAKE_PREFIX_PATH="$VENV"
+  cmake -S "$ROOT/msg/vision_msgs" -B "$BUILD/vision_msgs" -DCMAKE_INSTALL_PREFIX="$VENV" \
+    -DPython3_EXECUTABLE="$PY" -DBUILD_TESTING=OFF -DCMAKE_BUILD_TYPE=Release > "$BUILD/vision_msgs.configure.log" 2>&1 \
+    || { tail -30 "$BUILD/vision_msgs.configure.log"; false; }
+  cmake --build "$BUILD/vision_msgs" -j"$(nproc)" > "$BUILD/vision_msgs.build.log" 2>&1 \
+    || { tail -30 "$BUILD/vision_msgs.build.log"; false; }
+  cmake --install "$BUILD/vision_msgs" > /dev/null
+  "$PY" "$ROOT/scripts/check_vision_msgs_hashes.py"
+  mark_done vision_msgs "$msg_digest"
+fi
+
+step "siamtpn_ros package (setup.py install, as colcon does)"
+"$PY" "$ROOT/scripts/install_package.py" "$VENV"
+
+step "check the environment"
+"$PY" -c "import rclpy, vision_msgs.msg, sensor_msgs.msg, diagnostic_msgs.msg, torch, cv2, rosbags, siamtpn_core"
+for exe in tracker_node ptz_controller_node; do
+  [ -x "$VENV/lib/siamtpn_ros/$exe" ] || { echo "missing executable lib/siamtpn_ros/$exe" >&2; false; }
+done
+trap - ERR
+echo "==> [setup] environment ready: $VENV"

@@ -1,0 +1,33 @@
+"""ament_python package siamtpn_ros: the SiamTPN tracker core and its ROS 2 nodes."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'siamtpn_ros'
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(include=['siamtpn_core', 'siamtpn_core.*', 'siamtpn_ros', 'siamtpn_ros.*']),
+    package_data={'siamtpn_core': ['data/*.pt', 'data/*.json']},
+    data_files=[
+        ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
+        (f'share/{PACKAGE}', ['package.xml']),
+        (f'share/{PACKAGE}/launch', glob('launch/*.launch.py')),
+        (f'share/{PACKAGE}/config', glob('config/*.yaml') + glob('config/*.xml')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='siamtpn_ros developers',
+    maintainer_email='siamtpn_ros@example.com',
+    description='SiamTPN visual tracker and PTZ controller as ROS 2 nodes',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'tracker_node = siamtpn_ros.tracker_node:main',
+            'ptz_controller_node = siamtpn_ros.ptz_controller_node:main',
+            'track_sequence = siamtpn_core.cli.track_sequence:main',
+        ],
+    },
+)

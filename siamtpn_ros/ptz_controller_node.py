@@ -1,0 +1,6 @@
+"""stub."""
+
+
+def main():
+    """Run."""
+    print("ptz_controller_node")

@@ -1,0 +1,6 @@
+"""stub."""
+
+
+def main():
+    """Run."""
+    print("tracker_node")
