@@ -16,7 +16,9 @@ def main(prefix: str) -> int:
     record = pathlib.Path(prefix, '.siamtpn_stamps', 'install_record.txt')
     if record.exists():
         for line in record.read_text().splitlines():
-            pathlib.Path(line).unlink(missing_ok=True)
+            path = pathlib.Path(line)
+            if not path.is_dir():
+                path.unlink(missing_ok=True)
     record.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as build:
         cmd = [sys.executable, 'setup.py', '-q', 'egg_info', '--egg-base', build,

@@ -168,7 +168,7 @@ class Tracker:
         return False
 
     def settings(self) -> dict:
-        """The inference settings in force, for logs and timing messages."""
+        """Return the inference settings in force, for logs and timing messages."""
         return {**asdict(self.config), 'backend': self.backend.name, 'precision': self.backend.precision}
 
 

@@ -1,6 +1,315 @@
-"""stub."""
+"""tracker_node: follows a target picked by the operator and publishes Detection2D with timing."""
+import itertools
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from typing import List, Optional
+
+import cv2
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import CompressedImage, Image
+from std_srvs.srv import Trigger
+from vision_msgs.msg import Detection2D
+
+from siamtpn_core import Tracker, TrackState
+from siamtpn_core.errors import SiamTPNError
+
+from . import messages, tracker_parameters as params
+from .frame_buffer import FrameBuffer
+from .image_conversion import compressed_to_rgb, image_to_rgb, ImageConversionError, rgb_to_bgr8_bytes
+
+THROTTLE_S = 2.0
 
 
-def main():
-    """Run."""
-    print("tracker_node")
+@dataclass
+class InitRequest:
+    """A target to take on a given frame, applied by the inference thread."""
+
+    frame: object
+    box: Optional[List[float]]  # None stops tracking
+
+
+def stamp_of(msg) -> tuple:
+    return (msg.header.stamp.sec, msg.header.stamp.nanosec)
+
+
+class TrackerNode(Node):
+    """Sensor-data image subscription, SiamTPN on the newest frame, target set by parameter or topic."""
+
+    def __init__(self) -> None:
+        super().__init__('tracker_node')
+        params.declare(self)
+        get = self._param
+        self.tracker = self._load_tracker()
+        self.frames = FrameBuffer()
+        self._lock = threading.Lock()
+        self._pending = None
+        self._init_request: Optional[InitRequest] = None
+        self._dropped = 0
+        self._target_ids = itertools.count(1)
+        self._target_id = ''
+        self._frame_size: Optional[tuple] = None
+
+        self._inference_group = MutuallyExclusiveCallbackGroup()
+        self._frames_group = MutuallyExclusiveCallbackGroup()
+        self._control_group = MutuallyExclusiveCallbackGroup()
+        self.det_pub = self.create_publisher(Detection2D, '~/detection', 10)
+        self.timing_pub = self.create_publisher(DiagnosticArray, '~/timing', 10)
+        self.debug_pub = self.create_publisher(Image, '~/debug_image', 1)
+        qos = QoSProfile(depth=1, history=qos_profile_sensor_data.history,
+                         durability=qos_profile_sensor_data.durability,
+                         reliability=ReliabilityPolicy.RELIABLE if get('image_reliability') == 'reliable'
+                         else ReliabilityPolicy.BEST_EFFORT)
+        if get('compressed'):
+            self.create_subscription(CompressedImage, 'image/compressed', self._on_frame, qos,
+                                     callback_group=self._frames_group)
+        else:
+            self.create_subscription(Image, 'image', self._on_frame, qos, callback_group=self._frames_group)
+        self.create_subscription(Detection2D, '~/init', self._on_init, 10, callback_group=self._control_group)
+        self.create_service(Trigger, '~/stop', self._on_stop, callback_group=self._control_group)
+        self._work = self.create_guard_condition(self._process, callback_group=self._inference_group)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.get_logger().info(f'tracker ready: {self.tracker.settings()}')
+
+    def _param(self, name: str):
+        return self.get_parameter(name).value
+
+    def _load_tracker(self) -> Tracker:
+        weights = self._param('weights')
+        for name in params.DEFAULTS:
+            reason = params.check_value(name, self._param(name))
+            if reason:
+                raise SiamTPNError(f'parameter {reason}')
+        if not weights:
+            raise SiamTPNError("parameter 'weights' is empty: give the checkpoint path "
+                               '(-p weights:=/path/to/checkpoint.pth.tar)')
+        settings = {k: self._param(k) for k in ('search_size', 'template_size', 'search_factor',
+                                                'template_factor', 'hanning_factor', 'score_threshold',
+                                                'lost_after_frames')}
+        try:
+            return Tracker.from_checkpoint(weights, backend=self._param('backend'),
+                                           threads=self._param('threads'),
+                                           precision=self._param('precision'), **settings)
+        except ValueError as exc:
+            raise SiamTPNError(f"parameter 'weights' ({weights}): {exc}") from None
+
+    # --- frames (frames group): cheap, never blocks on inference -------------------------------
+    def _on_frame(self, msg) -> None:
+        self.frames.push(stamp_of(msg), msg)
+        with self._lock:
+            if self._pending is not None:
+                self._dropped += 1
+            self._pending = msg
+        self._work.trigger()
+
+    # --- target setting (control group) -------------------------------------------------------
+    def _on_set_parameters(self, parameters) -> SetParametersResult:
+        for parameter in parameters:
+            reason = self._check_parameter(parameter)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+        for parameter in parameters:
+            if parameter.name in ('score_threshold', 'lost_after_frames'):
+                self._update_tracker_config(parameter.name, parameter.value)
+        return SetParametersResult(successful=True, reason='target taken' if any(
+            p.name == 'target_box' for p in parameters) else '')
+
+    def _check_parameter(self, parameter) -> Optional[str]:
+        if parameter.name == 'target_box':
+            return self._request_target(parameter)
+        if parameter.name in params.RESTART_ONLY:
+            return f'{parameter.name} cannot change while running: restart the node'
+        return params.check_value(parameter.name, parameter.value)
+
+    def _request_target(self, parameter) -> Optional[str]:
+        box, reason = params.parse_target_box(parameter)
+        if reason:
+            return reason
+        if not box:
+            self._queue_init(InitRequest(None, None))
+            return None
+        frame = self.frames.latest()
+        if frame is None:
+            return 'no frame received yet: cannot set a target'
+        return self._queue_target(frame, box)
+
+    def _queue_target(self, frame, box: List[float]) -> Optional[str]:
+        try:
+            height, width = self._frame_hw(frame)
+        except ImageConversionError as exc:
+            return f'latest frame unusable: {exc}'
+        reason = params.check_box_in_frame(box, width, height)
+        if reason is None:
+            self._queue_init(InitRequest(frame, box))
+        return reason
+
+    def _on_init(self, msg: Detection2D) -> None:
+        box = messages.box_from_detection(msg)
+        if box[2] == 0 or box[3] == 0:
+            self._queue_init(InitRequest(None, None))
+            return
+        frame = self.frames.find(stamp_of(msg)) or self.frames.latest()
+        if frame is None:
+            self.get_logger().warning('~/init ignored: no frame received yet')
+            return
+        reason = self._queue_target(frame, box)
+        if reason:
+            self.get_logger().warning(f'~/init refused: {reason}')
+
+    def _on_stop(self, request, response):
+        self._queue_init(InitRequest(None, None))
+        response.success, response.message = True, 'tracking stopped'
+        return response
+
+    def _queue_init(self, request: InitRequest) -> None:
+        with self._lock:
+            self._init_request = request
+        self._work.trigger()
+
+    def _update_tracker_config(self, name: str, value) -> None:
+        from dataclasses import replace
+        self.tracker.config = replace(self.tracker.config, **{name: value})
+
+    # --- inference (inference group) ----------------------------------------------------------
+    def _process(self) -> None:
+        with self._lock:
+            request, self._init_request = self._init_request, None
+            msg, self._pending = self._pending, None
+        if request is not None:
+            self._apply_init(request)
+        if msg is not None:
+            try:
+                self._track_frame(msg)
+            except (ValueError, SiamTPNError) as exc:
+                self.get_logger().warning(f'frame skipped: {exc}', throttle_duration_sec=THROTTLE_S)
+
+    def _apply_init(self, request: InitRequest) -> None:
+        if request.box is None:
+            self.tracker.reset()
+            self._target_id = ''
+            self.get_logger().info('tracking stopped')
+            return
+        try:
+            image = self._to_rgb(request.frame)
+            self.tracker.init(image, request.box)
+        except ValueError as exc:
+            self.get_logger().warning(f'target not taken: {exc}')
+            return
+        self._frame_size = image.shape[:2]
+        self._target_id = str(next(self._target_ids))
+        self.get_logger().info(f'target {self._target_id} set: {request.box}')
+
+    def _track_frame(self, msg) -> None:
+        start = time.perf_counter()
+        age_ms = self._age_ms(msg)
+        max_age = self._param('max_frame_age_ms')
+        if max_age > 0 and age_ms is not None and age_ms > max_age:
+            with self._lock:
+                self._dropped += 1
+            self.get_logger().warning(f'dropping a frame {age_ms:.0f} ms old (max_frame_age_ms {max_age})',
+                                      throttle_duration_sec=THROTTLE_S)
+            return
+        image = self._to_rgb(msg)
+        converted = time.perf_counter()
+        if self.tracker.state is TrackState.IDLE:
+            return
+        if image.shape[:2] != self._frame_size:
+            self.get_logger().warning(f'resolution changed {self._frame_size} -> {image.shape[:2]}: '
+                                      'tracking stopped, set the target again',
+                                      throttle_duration_sec=THROTTLE_S)
+            self.tracker.reset()
+            return
+        result = self.tracker.track(image)
+        tracked = time.perf_counter()
+        confident = result.state is TrackState.TRACKING and result.score >= self.tracker.config.score_threshold
+        if confident:
+            self.det_pub.publish(messages.detection(msg.header, result.box_xywh, result.score,
+                                                    self._param('class_id'), self._target_id))
+        if self._param('publish_debug_image'):
+            self._publish_debug(msg.header, image, result)
+        done = time.perf_counter()
+        self._publish_timing(msg, start, converted, tracked, done, result)
+
+    def _publish_timing(self, msg, start, converted, tracked, done, result) -> None:
+        latency = self._age_ms(msg)
+        with self._lock:
+            dropped = self._dropped
+        values = {'preprocess_ms': (converted - start) * 1e3, 'inference_ms': (tracked - converted) * 1e3,
+                  'postprocess_ms': (done - tracked) * 1e3, 'total_ms': (done - start) * 1e3,
+                  'latency_ms': latency if latency is not None else float('nan'),
+                  'dropped_frames': dropped, 'state': result.state.value, 'score': float(result.score),
+                  'target_id': self._target_id, 'backend': self.tracker.backend.name,
+                  'precision': self.tracker.backend.precision}
+        self.timing_pub.publish(messages.timing(msg.header, self.get_name(), values))
+
+    def _publish_debug(self, header, image: np.ndarray, result) -> None:
+        canvas = np.ascontiguousarray(image)
+        x, y, w, h = (int(round(v)) for v in result.box_xywh)
+        colour = (0, 255, 0) if result.state is TrackState.TRACKING else (255, 0, 0)
+        cv2.rectangle(canvas, (x, y), (x + w, y + h), colour, 2)
+        cv2.putText(canvas, f'{result.state.value} {result.score:.2f}', (x, max(12, y - 4)),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, 1)
+        height, width = canvas.shape[:2]
+        self.debug_pub.publish(Image(header=header, height=height, width=width, encoding='bgr8',
+                                     step=width * 3, data=rgb_to_bgr8_bytes(canvas)))
+
+    def _age_ms(self, msg) -> Optional[float]:
+        stamp = msg.header.stamp
+        if stamp.sec == 0 and stamp.nanosec == 0:
+            return None
+        now = self.get_clock().now().nanoseconds
+        return (now - (stamp.sec * 1_000_000_000 + stamp.nanosec)) / 1e6
+
+    @staticmethod
+    def _to_rgb(msg) -> np.ndarray:
+        if isinstance(msg, CompressedImage):
+            return compressed_to_rgb(msg.format, msg.data)
+        if msg.is_bigendian and msg.encoding.lower() not in ('rgb8', 'bgr8', 'mono8', 'rgba8', 'bgra8'):
+            raise ImageConversionError(f'big-endian {msg.encoding} is not supported')
+        return image_to_rgb(msg.height, msg.width, msg.encoding, msg.step, msg.data)
+
+    def _frame_hw(self, msg) -> tuple:
+        if isinstance(msg, CompressedImage):
+            return self._to_rgb(msg).shape[:2]
+        if msg.height == 0 or msg.width == 0:
+            raise ImageConversionError('frame has zero size')
+        return msg.height, msg.width
+
+
+def main(args: Optional[List[str]] = None) -> int:
+    """Entry point of `ros2 run siamtpn_ros tracker_node`."""
+    argv = sys.argv if args is None else args
+    if '--help' in argv or '-h' in argv:
+        print('usage: tracker_node --ros-args -p weights:=/path/ckpt.pth.tar -r image:=/camera/image_raw\n'
+              f"parameters: {', '.join(params.DEFAULTS)}, target_box")
+        return 0
+    rclpy.init(args=argv)
+    try:
+        node = TrackerNode()
+    except ValueError as exc:
+        rclpy.logging.get_logger('tracker_node').fatal(str(exc))
+        rclpy.try_shutdown()
+        return 1
+    executor = MultiThreadedExecutor(num_threads=3)
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

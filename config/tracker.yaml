@@ -1,0 +1,19 @@
+# tracker_node parameters (ros2 run siamtpn_ros tracker_node --ros-args --params-file tracker.yaml).
+tracker_node:
+  ros__parameters:
+    weights: ""               # checkpoint path: official .pth.tar, bare state_dict or siamtpn_ros format
+    backend: torch
+    precision: fp32
+    threads: 1
+    search_size: 320
+    template_size: 80
+    search_factor: 5.0
+    template_factor: 1.5
+    hanning_factor: 0.01
+    score_threshold: 0.3      # below: no detection published for that frame
+    lost_after_frames: 5      # weak frames in a row before the state turns LOST
+    max_frame_age_ms: 500.0   # drop frames older than this; 0 disables (bag replay with old stamps)
+    compressed: false         # subscribe to image/compressed (jpeg, png) instead of image
+    image_reliability: best_effort
+    publish_debug_image: false
+    class_id: target

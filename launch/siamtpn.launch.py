@@ -1,0 +1,26 @@
+"""Start tracker_node and ptz_controller_node with the installed parameter files."""
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+
+def generate_launch_description() -> LaunchDescription:
+    config = os.path.join(get_package_share_directory('siamtpn_ros'), 'config')
+    weights = LaunchConfiguration('weights')
+    image = LaunchConfiguration('image')
+    return LaunchDescription([
+        DeclareLaunchArgument('weights', description='SiamTPN checkpoint path'),
+        DeclareLaunchArgument('image', default_value='/camera/image_raw', description='camera image topic'),
+        DeclareLaunchArgument('camera_info', default_value='/camera/camera_info'),
+        Node(package='siamtpn_ros', executable='tracker_node', name='tracker_node', output='screen',
+             parameters=[os.path.join(config, 'tracker.yaml'), {'weights': weights}],
+             remappings=[('image', image)]),
+        Node(package='siamtpn_ros', executable='ptz_controller_node', name='ptz_controller_node',
+             output='screen', parameters=[os.path.join(config, 'ptz.yaml')],
+             remappings=[('detection', '/tracker_node/detection'),
+                         ('camera_info', LaunchConfiguration('camera_info'))]),
+    ])

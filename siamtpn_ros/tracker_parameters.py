@@ -1,0 +1,93 @@
+"""Declaration and validation of tracker_node's parameters."""
+import math
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.parameter import Parameter
+
+# name -> (default, description)
+DEFAULTS: Dict[str, Tuple[Any, str]] = {
+    'weights': ('', 'checkpoint: official .pth.tar, bare state_dict or siamtpn_ros format'),
+    'backend': ('torch', 'inference backend'),
+    'precision': ('fp32', 'inference precision'),
+    'threads': (1, 'CPU threads for inference'),
+    'search_size': (320, 'search crop side in pixels'),
+    'template_size': (80, 'template crop side in pixels'),
+    'search_factor': (5.0, 'search crop side / sqrt(box area)'),
+    'template_factor': (1.5, 'template crop side / sqrt(box area)'),
+    'hanning_factor': (0.01, 'weight of the cosine window on the score map'),
+    'score_threshold': (0.3, 'confidence below which a frame is weak (no detection published)'),
+    'lost_after_frames': (5, 'weak frames in a row before the state turns LOST'),
+    'max_frame_age_ms': (500.0, 'frames older than this (now - stamp) are dropped; 0 disables'),
+    'compressed': (False, 'subscribe to image/compressed instead of image'),
+    'image_reliability': ('best_effort', 'image QoS reliability: best_effort or reliable'),
+    'publish_debug_image': (False, 'publish ~/debug_image with the box drawn'),
+    'class_id': ('target', 'class_id of the published hypothesis'),
+}
+# Changing these needs a new network or subscription: refused at run time.
+RESTART_ONLY = ('weights', 'backend', 'precision', 'threads', 'search_size', 'template_size',
+                'search_factor', 'template_factor', 'hanning_factor', 'compressed', 'image_reliability')
+
+_CHECKS: Dict[str, Tuple[Callable[[Any], bool], str]] = {
+    'threads': (lambda v: v >= 1, 'must be >= 1'),
+    'search_size': (lambda v: v >= 64 and v % 16 == 0, 'must be a multiple of 16, >= 64'),
+    'template_size': (lambda v: v >= 32 and v % 16 == 0, 'must be a multiple of 16, >= 32'),
+    'search_factor': (lambda v: v > 0, 'must be > 0'),
+    'template_factor': (lambda v: v > 0, 'must be > 0'),
+    'hanning_factor': (lambda v: 0 <= v <= 1, 'must be in [0, 1]'),
+    'score_threshold': (lambda v: 0 <= v <= 1, 'must be in [0, 1]'),
+    'lost_after_frames': (lambda v: v >= 1, 'must be >= 1'),
+    'max_frame_age_ms': (lambda v: v >= 0, 'must be >= 0'),
+    'image_reliability': (lambda v: v in ('best_effort', 'reliable'), "must be 'best_effort' or 'reliable'"),
+}
+
+
+def declare(node) -> None:
+    """Declare every parameter with its description, plus the dynamically typed `target_box`."""
+    for name, (default, description) in DEFAULTS.items():
+        node.declare_parameter(name, default, ParameterDescriptor(description=description))
+    node.declare_parameter('target_box', None, ParameterDescriptor(
+        description='[x, y, w, h] in pixels sets the target on the latest frame; [] stops tracking',
+        dynamic_typing=True))
+
+
+def check_value(name: str, value: Any) -> Optional[str]:
+    """Reason why `value` is not acceptable for `name`, or None when it is."""
+    check = _CHECKS.get(name)
+    if check and not check[0](value):
+        return f'{name}={value!r} refused: {check[1]}'
+    return None
+
+
+def parse_target_box(parameter: Parameter) -> Tuple[Optional[List[float]], Optional[str]]:
+    """Return (box or [] to stop, None) or (None, reason) for a `target_box` value."""
+    kind = parameter.type_
+    if kind == Parameter.Type.NOT_SET:
+        return [], None
+    array_types = (Parameter.Type.INTEGER_ARRAY, Parameter.Type.DOUBLE_ARRAY)
+    value = parameter.value
+    if kind in (Parameter.Type.BOOL_ARRAY, Parameter.Type.STRING_ARRAY, Parameter.Type.BYTE_ARRAY) \
+            and len(value) == 0:
+        return [], None
+    if kind not in array_types:
+        return None, f'target_box must be an array of 4 numbers [x, y, w, h], got {kind.name.lower()}'
+    box = [float(v) for v in value]
+    if not box:
+        return [], None
+    if len(box) != 4:
+        return None, f'target_box must have 4 values [x, y, w, h], got {len(box)}'
+    return box, None
+
+
+def check_box_in_frame(box: Sequence[float], width: int, height: int) -> Optional[str]:
+    """Reason why `box` cannot be a target in a width x height frame, or None."""
+    if not all(math.isfinite(v) for v in box):
+        return f'target_box {list(box)} is not finite'
+    x, y, w, h = box
+    if w <= 0 or h <= 0:
+        return f'target_box {list(box)}: width and height must be positive'
+    if x >= width or y >= height or x + w <= 0 or y + h <= 0:
+        return f'target_box {list(box)} lies outside the {width}x{height} image'
+    return None
+
+

@@ -1,0 +1,66 @@
+"""Shared fixtures: paths, the reference data in ../shared, and an isolated ROS environment."""
+import os
+import pathlib
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+SHARED = ROOT.parent / 'shared'
+REFERENCE = SHARED / 'reference' / 'official_siamtpn'
+SEQUENCES = SHARED / 'data' / 'sequences'
+VENV = pathlib.Path(sys.prefix)
+EXECUTABLES = VENV / 'lib' / 'siamtpn_ros'
+# One DDS domain per test session, so parallel sessions on one machine never hear each other.
+DOMAIN_ID = str(10 + os.getpid() % 90)
+
+
+def require(path: pathlib.Path, what: str) -> pathlib.Path:
+    """Skip the calling test with a clear message when `path` (in ../shared) is absent."""
+    if not path.exists():
+        pytest.skip(f'{what} not available: {path} is absent (it lives in ../shared, beside the repo)')
+    return path
+
+
+@pytest.fixture(scope='session')
+def reference_dir() -> pathlib.Path:
+    """../shared/reference/official_siamtpn, or skip."""
+    return require(REFERENCE, 'official SiamTPN reference outputs')
+
+
+@pytest.fixture(scope='session')
+def reference_checkpoint(reference_dir: pathlib.Path) -> pathlib.Path:
+    """Return the official-format checkpoint with random weights."""
+    return require(reference_dir / 'SiamTPN_ep0100.pth.tar', 'official-format checkpoint')
+
+
+@pytest.fixture(scope='session')
+def project_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
+    """Write a checkpoint in the project format with seeded random weights (needs no ../shared)."""
+    import torch
+
+    from siamtpn_core import SiamTPN
+    from siamtpn_core.checkpoint import save_checkpoint
+    torch.manual_seed(0)
+    model = SiamTPN()
+    path = tmp_path_factory.mktemp('ckpt') / 'random.pt'
+    save_checkpoint(str(path), model.state_dict(), {})
+    return path
+
+
+@pytest.fixture(scope='session')
+def ros_env() -> dict:
+    """Environment for processes that start DDS: own domain, loopback only, the project's profile."""
+    env = dict(os.environ)
+    env.update(ROS_DOMAIN_ID=DOMAIN_ID, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               FASTRTPS_DEFAULT_PROFILES_FILE=str(ROOT / 'config' / 'fastdds_profile.xml'),
+               PYTHONUNBUFFERED='1')
+    env.pop('ROS_LOCALHOST_ONLY', None)
+    return env
+
+
+@pytest.fixture(autouse=True, scope='session')
+def _isolate_this_process(ros_env: dict) -> None:
+    """Give the test process itself the same isolated DDS settings as its children."""
+    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'FASTRTPS_DEFAULT_PROFILES_FILE'):
+        os.environ[key] = ros_env[key]

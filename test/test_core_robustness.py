@@ -1,0 +1,152 @@
+"""Bad input to siamtpn_core raises clear ValueErrors and leaves the tracker usable."""
+import os
+import pathlib
+import zipfile
+
+import numpy as np
+import pytest
+import torch
+
+from siamtpn_core import (CheckpointError, InvalidBoxError, InvalidImageError, NotInitializedError,
+                          SiamTPNConfig, Tracker)
+from siamtpn_core.preprocessing import sample_target
+from siamtpn_core.tracker import TrackState
+
+IMAGE = np.random.default_rng(0).integers(0, 256, (240, 320, 3), dtype=np.uint8)
+BOX = (100.0, 80.0, 40.0, 60.0)
+
+
+@pytest.fixture(scope='module')
+def tracker(project_checkpoint) -> Tracker:
+    return Tracker.from_checkpoint(str(project_checkpoint), threads=1)
+
+
+def test_track_before_init_is_refused(project_checkpoint) -> None:
+    fresh = Tracker.from_checkpoint(str(project_checkpoint))
+    with pytest.raises(NotInitializedError, match='before init'):
+        fresh.track(IMAGE)
+
+
+@pytest.mark.parametrize('image, message', [
+    (IMAGE.astype(np.float32), 'uint8'),
+    (IMAGE[:, :, :1], 'HxWx3'),
+    (IMAGE[:, :, 0], 'HxWx3'),
+    (np.zeros((0, 10, 3), np.uint8), 'empty'),
+    ([[1, 2, 3]], 'numpy array'),
+])
+def test_bad_images_are_refused_and_tracker_stays_usable(tracker, image, message) -> None:
+    tracker.init(IMAGE, BOX)
+    with pytest.raises(InvalidImageError, match=message):
+        tracker.track(image)
+    with pytest.raises(InvalidImageError, match=message):
+        tracker.init(image, BOX)
+    assert tracker.state is TrackState.TRACKING
+    assert len(tracker.track(IMAGE).box_xywh) == 4
+
+
+@pytest.mark.parametrize('box, message', [
+    ((np.nan, 1, 10, 10), 'not finite'),
+    ((1, 1, np.inf, 10), 'not finite'),
+    ((1, 1, 0, 10), 'positive'),
+    ((1, 1, 10, -5), 'positive'),
+    ((400, 300, 10, 10), 'outside'),
+    ((-50, -50, 20, 20), 'outside'),
+    ((1, 2, 3), '4 numbers'),
+])
+def test_bad_boxes_are_refused_and_previous_target_kept(tracker, box, message) -> None:
+    tracker.init(IMAGE, BOX)
+    before = tracker.box_xywh
+    with pytest.raises(InvalidBoxError, match=message):
+        tracker.init(IMAGE, box)
+    with pytest.raises(InvalidBoxError, match=message):
+        tracker.track(IMAGE, prior_xywh=box)
+    assert tracker.box_xywh == before
+    tracker.track(IMAGE)
+
+
+def test_errors_are_value_errors() -> None:
+    for error in (CheckpointError, InvalidBoxError, InvalidImageError, NotInitializedError):
+        assert issubclass(error, ValueError)
+
+
+def test_missing_truncated_and_foreign_checkpoints(tmp_path: pathlib.Path, project_checkpoint) -> None:
+    with pytest.raises(CheckpointError, match='not found'):
+        Tracker.from_checkpoint(str(tmp_path / 'nope.pth'))
+    truncated = tmp_path / 'truncated.pth'
+    truncated.write_bytes(project_checkpoint.read_bytes()[:50_000])
+    with pytest.raises(CheckpointError, match='truncated|unreadable'):
+        Tracker.from_checkpoint(str(truncated))
+    foreign = tmp_path / 'foreign.pth'
+    torch.save({'fc.weight': torch.zeros(3, 3)}, foreign)
+    with pytest.raises(CheckpointError, match='missing') as info:
+        Tracker.from_checkpoint(str(foreign))
+    assert 'unexpected keys: fc.weight' in str(info.value)
+    text = tmp_path / 'notes.txt'
+    text.write_text('hello')
+    with pytest.raises(CheckpointError, match='not a torch checkpoint'):
+        Tracker.from_checkpoint(str(text))
+
+
+def test_misshaped_keys_are_listed(tmp_path: pathlib.Path) -> None:
+    from siamtpn_core.checkpoint import save_checkpoint
+    from siamtpn_core.models.siamtpn import SiamTPN
+    state = SiamTPN().state_dict()
+    state['head.cls_head.2.weight'] = torch.zeros(3, 96, 1, 1)
+    path = tmp_path / 'bad_shape.pt'
+    save_checkpoint(str(path), state, {})
+    with pytest.raises(CheckpointError, match=r'mis-shaped keys: head.cls_head.2.weight: checkpoint \(3, 96'):
+        Tracker.from_checkpoint(str(path))
+
+
+class _RunsCode:
+    def __init__(self, marker: pathlib.Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (os.system, (f'touch {self.marker}',))
+
+
+def test_crafted_pickle_is_refused_without_running_code(tmp_path: pathlib.Path) -> None:
+    marker = tmp_path / 'pwned'
+    path = tmp_path / 'evil.pth.tar'
+    torch.save({'net': {'w': torch.zeros(1)}, 'payload': _RunsCode(marker)}, path)
+    with pytest.raises(CheckpointError, match=r'refusing to load.*(os|posix)\.system'):
+        Tracker.from_checkpoint(str(path))
+    assert not marker.exists()
+    # The payload is really there: the plain pickle module would run it.
+    with zipfile.ZipFile(path) as archive:
+        data = archive.read(next(n for n in archive.namelist() if n.endswith('data.pkl')))
+    assert b'system' in data and b'touch' in data
+
+
+def test_official_pickled_objects_become_inert_placeholders(reference_checkpoint) -> None:
+    from siamtpn_core.checkpoint import _torch_load, Placeholder
+    raw = _torch_load(str(reference_checkpoint))
+    assert isinstance(raw['settings'], Placeholder)
+    assert raw['settings'].qualified_name == 'lib.train.admin.settings.Settings'
+    assert len(raw['net']) == 508
+
+
+def test_crop_reproduces_official_edge_quirk() -> None:
+    image = np.full((50, 60, 3), 200, np.uint8)
+    crop = sample_target(image, (40, 30, 20, 20), 1.0, 20)  # crop reaches the right and bottom edges
+    assert crop.patch[-1].max() == 0 and crop.patch[:, -1].max() == 0
+    assert crop.patch[:-1, :-1].min() == 200
+
+
+def test_other_search_sizes_follow_the_feature_map(project_checkpoint) -> None:
+    tracker = Tracker.from_checkpoint(str(project_checkpoint), search_size=256)
+    assert SiamTPNConfig().feature_size(256) == 16 and tracker._window.size == 256
+    tracker.init(IMAGE, BOX)
+    result = tracker.track(IMAGE)
+    assert 0.0 <= result.score <= 1.0 and all(np.isfinite(result.box_xywh))
+
+
+def test_lost_after_weak_frames_and_recovery(project_checkpoint) -> None:
+    tracker = Tracker.from_checkpoint(str(project_checkpoint), score_threshold=1.01, lost_after_frames=2)
+    tracker.init(IMAGE, BOX)
+    states = [tracker.track(IMAGE).state for _ in range(3)]
+    assert states == [TrackState.TRACKING, TrackState.LOST, TrackState.LOST]
+    tracker.config = type(tracker.config)(score_threshold=0.0, lost_after_frames=2)
+    result = tracker.track(IMAGE)
+    assert result.state is TrackState.TRACKING and result.recovered
