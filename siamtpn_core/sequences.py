@@ -40,7 +40,8 @@ def parse_box_line(line: str, path: pathlib.Path, number: int) -> Box:
     """One x,y,w,h line (commas, tabs or spaces); NaN values or a zero size mean 'target absent'."""
     fields = [f for f in re.split(r'[,\s]+', line.strip()) if f]
     if len(fields) != 4:
-        raise SequenceError(f'{path}:{number}: expected 4 values x,y,w,h, got {len(fields)}: {line.strip()!r}')
+        raise SequenceError(
+            f'{path}:{number}: expected 4 values x,y,w,h, got {len(fields)}: {line.strip()!r}')
     try:
         values = tuple(float(f) for f in fields)
     except ValueError:

@@ -22,7 +22,7 @@ class FrameBuffer:
             return self._frames[-1][1] if self._frames else None
 
     def find(self, stamp: Stamp) -> Optional[Any]:
-        """The frame with exactly this stamp, or None."""
+        """Return the frame with exactly this stamp, or None."""
         with self._lock:
             for frame_stamp, message in reversed(self._frames):
                 if frame_stamp == stamp:

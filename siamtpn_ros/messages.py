@@ -8,7 +8,7 @@ from vision_msgs.msg import Detection2D, ObjectHypothesisWithPose
 
 def detection(header: Header, box_xywh: Sequence[float], score: float, class_id: str,
               target_id: str) -> Detection2D:
-    """A Detection2D in pixels with the image's header."""
+    """Build a Detection2D in pixels with the image's header."""
     x, y, w, h = box_xywh
     msg = Detection2D(header=header, id=target_id)
     msg.bbox.center.position.x = x + w / 2.0
@@ -28,7 +28,7 @@ def box_from_detection(msg: Detection2D) -> list:
 
 
 def timing(header: Header, node_name: str, values: Dict[str, object]) -> DiagnosticArray:
-    """A DiagnosticArray with one status whose key/values carry the per-frame timing."""
+    """Build a DiagnosticArray with one status whose key/values carry the per-frame timing."""
     status = DiagnosticStatus(level=DiagnosticStatus.OK, name=f'{node_name}: timing',
                               message=str(values.get('state', '')), hardware_id='siamtpn')
     status.values = [KeyValue(key=k, value=f'{v:.3f}' if isinstance(v, float) else str(v))

@@ -288,7 +288,8 @@ def main(args: Optional[List[str]] = None) -> int:
     """Entry point of `ros2 run siamtpn_ros tracker_node`."""
     argv = sys.argv if args is None else args
     if '--help' in argv or '-h' in argv:
-        print('usage: tracker_node --ros-args -p weights:=/path/ckpt.pth.tar -r image:=/camera/image_raw\n'
+        print('usage: tracker_node --ros-args -p weights:=/path/ckpt.pth.tar '
+              '-r image:=/camera/image_raw\n'
               f"parameters: {', '.join(params.DEFAULTS)}, target_box")
         return 0
     rclpy.init(args=argv)

@@ -89,5 +89,3 @@ def check_box_in_frame(box: Sequence[float], width: int, height: int) -> Optiona
     if x >= width or y >= height or x + w <= 0 or y + h <= 0:
         return f'target_box {list(box)} lies outside the {width}x{height} image'
     return None
-
-

@@ -16,7 +16,8 @@ from ..tracker import Tracker
 def parse_args(argv: Optional[List[str]]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog='track_sequence', description=__doc__)
     parser.add_argument('frames', type=pathlib.Path, help='folder of frames (or a sequence with img/)')
-    parser.add_argument('--weights', required=True, help='official .pth.tar, state_dict or project checkpoint')
+    parser.add_argument('--weights', required=True,
+                        help='official .pth.tar, state_dict or project checkpoint')
     box = parser.add_mutually_exclusive_group(required=True)
     box.add_argument('--box', type=float, nargs=4, metavar=('X', 'Y', 'W', 'H'), help='initial box')
     box.add_argument('--groundtruth', type=pathlib.Path, help='take the initial box from its first line')
