@@ -69,7 +69,9 @@ class TrackerNode(Node):
                          reliability=ReliabilityPolicy.RELIABLE if get('image_reliability') == 'reliable'
                          else ReliabilityPolicy.BEST_EFFORT)
         if get('compressed'):
-            self.create_subscription(CompressedImage, 'image/compressed', self._on_frame, qos,
+            # image_transport's convention: <image topic after remapping>/compressed
+            topic = self.resolve_topic_name('image') + '/compressed'
+            self.create_subscription(CompressedImage, topic, self._on_frame, qos,
                                      callback_group=self._frames_group)
         else:
             self.create_subscription(Image, 'image', self._on_frame, qos, callback_group=self._frames_group)
@@ -219,17 +221,18 @@ class TrackerNode(Node):
             return
         image = self._to_rgb(msg)
         converted = time.perf_counter()
-        if self.tracker.state is TrackState.IDLE:
-            return
-        if image.shape[:2] != self._frame_size:
+        if self.tracker.state is not TrackState.IDLE and image.shape[:2] != self._frame_size:
             self.get_logger().warning(f'resolution changed {self._frame_size} -> {image.shape[:2]}: '
                                       'tracking stopped, set the target again',
                                       throttle_duration_sec=THROTTLE_S)
             self.tracker.reset()
+        if self.tracker.state is TrackState.IDLE:
+            self._publish_timing(msg, start, converted, converted, converted, None)
             return
         result = self.tracker.track(image)
         tracked = time.perf_counter()
-        confident = result.state is TrackState.TRACKING and result.score >= self.tracker.config.score_threshold
+        threshold = self.tracker.config.score_threshold
+        confident = result.state is TrackState.TRACKING and result.score >= threshold
         if confident:
             self.det_pub.publish(messages.detection(msg.header, result.box_xywh, result.score,
                                                     self._param('class_id'), self._target_id))
@@ -245,7 +248,9 @@ class TrackerNode(Node):
         values = {'preprocess_ms': (converted - start) * 1e3, 'inference_ms': (tracked - converted) * 1e3,
                   'postprocess_ms': (done - tracked) * 1e3, 'total_ms': (done - start) * 1e3,
                   'latency_ms': latency if latency is not None else float('nan'),
-                  'dropped_frames': dropped, 'state': result.state.value, 'score': float(result.score),
+                  'dropped_frames': dropped,
+                  'state': (result.state if result else TrackState.IDLE).value,
+                  'score': float(result.score) if result else 0.0,
                   'target_id': self._target_id, 'backend': self.tracker.backend.name,
                   'precision': self.tracker.backend.precision}
         self.timing_pub.publish(messages.timing(msg.header, self.get_name(), values))

@@ -43,6 +43,9 @@ def project_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path
     from siamtpn_core.checkpoint import save_checkpoint
     torch.manual_seed(0)
     model = SiamTPN()
+    with torch.no_grad():  # default init saturates the outputs; scale them into a realistic range
+        for tower in (model.head.cls_head, model.head.box_head):
+            tower[2].weight.mul_(1e-3)
     path = tmp_path_factory.mktemp('ckpt') / 'random.pt'
     save_checkpoint(str(path), model.state_dict(), {})
     return path

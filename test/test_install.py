@@ -58,11 +58,10 @@ def test_launch_file_starts_both_nodes_with_installed_configs() -> None:
     tree = ast.parse(launch_file.read_text())
     strings = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)}
     assert {'tracker_node', 'ptz_controller_node', 'tracker.yaml', 'ptz.yaml'} <= strings
-    try:
-        import launch  # noqa: F401
+    try:  # (the repo's own launch/ folder is a namespace package named `launch`: import a submodule)
+        from launch.launch_description_sources import PythonLaunchDescriptionSource
     except ImportError:
         pytest.skip('launch package not installed (no PyPI wheel for Jazzy): only checked statically')
-    from launch.launch_description_sources import PythonLaunchDescriptionSource
     description = PythonLaunchDescriptionSource(str(launch_file)).get_launch_description(None)
     assert description.entities
 
