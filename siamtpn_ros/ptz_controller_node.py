@@ -1,6 +1,148 @@
-"""ptz_controller_node: turns tracker detections into pan/tilt/zoom velocity commands (in progress)."""
+"""ptz_controller_node: keeps the tracked target centred and sized with pan/tilt/zoom velocity commands."""
 import sys
+import time
 from typing import List, Optional
+
+import rclpy
+from geometry_msgs.msg import Twist
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, JointState
+from vision_msgs.msg import Detection2D
+
+from .ptz_control import angular_errors, AxisController, AxisGains, intrinsics_from_fov, zoom_rate, ZoomGains
+
+DEFAULTS = {
+    'rate_hz': 30.0, 'timeout_s': 0.5, 'hfov_deg': 60.0, 'image_width': 1280, 'image_height': 720,
+    'pan_joint': 'pan_joint', 'tilt_joint': 'tilt_joint', 'zoom_joint': 'zoom_joint',
+    'pan_sign': 1.0, 'tilt_sign': 1.0,
+    'kp': 2.0, 'ki': 0.1, 'kd': 0.05, 'integral_limit': 0.5, 'deadband_rad': 0.005,
+    'max_rate': 1.5, 'max_accel': 4.0,
+    'zoom_target_fraction': 0.25, 'zoom_band': 0.08, 'zoom_gain': 1.0, 'zoom_max_rate': 0.5,
+    'zoom_centre_gate': 0.1, 'zoom_edge_margin': 0.1,
+}
+
+
+def gains_from(values: dict) -> tuple:
+    """Build the axis and zoom gains from parameter values."""
+    axis = AxisGains(kp=values['kp'], ki=values['ki'], kd=values['kd'],
+                     integral_limit=values['integral_limit'], deadband=values['deadband_rad'],
+                     max_rate=values['max_rate'], max_accel=values['max_accel'])
+    zoom = ZoomGains(target_fraction=values['zoom_target_fraction'], band=values['zoom_band'],
+                     gain=values['zoom_gain'], max_rate=values['zoom_max_rate'],
+                     centre_gate=values['zoom_centre_gate'], edge_margin=values['zoom_edge_margin'])
+    return axis, zoom
+
+
+def problems(values: dict) -> List[str]:
+    """Every reason the parameter set is unusable."""
+    axis, zoom = gains_from(values)
+    out = axis.problems() + zoom.problems()
+    if not values['rate_hz'] > 0 or not values['timeout_s'] > 0:
+        out.append('rate_hz and timeout_s must be > 0')
+    if not 0 < values['hfov_deg'] < 180 or values['image_width'] <= 0 or values['image_height'] <= 0:
+        out.append('hfov_deg must be in (0, 180) and image_width/height > 0')
+    if values['pan_sign'] not in (-1.0, 1.0) or values['tilt_sign'] not in (-1.0, 1.0):
+        out.append('pan_sign and tilt_sign must be 1.0 or -1.0')
+    return out
+
+
+class PtzControllerNode(Node):
+    """Detections in, JointState velocities and Twist out at a fixed rate."""
+
+    def __init__(self) -> None:
+        super().__init__('ptz_controller_node')
+        for name, default in DEFAULTS.items():
+            self.declare_parameter(name, default,
+                                   ParameterDescriptor(description=f'see config/ptz.yaml: {name}'))
+        self.values = {name: self.get_parameter(name).value for name in DEFAULTS}
+        reasons = problems(self.values)
+        if reasons:
+            raise ValueError('invalid parameters: ' + '; '.join(reasons))
+        axis, self.zoom_gains = gains_from(self.values)
+        self.pan, self.tilt = AxisController(axis), AxisController(axis)
+        self.camera: Optional[CameraInfo] = None
+        self.detection: Optional[Detection2D] = None
+        self.detection_time = 0.0
+        self.last_update = None
+        self.active = False
+        self.cmd_pub = self.create_publisher(JointState, '~/cmd', 10)
+        self.twist_pub = self.create_publisher(Twist, '~/cmd_twist', 10)
+        self.create_subscription(Detection2D, 'detection', self._on_detection, 10)
+        self.create_subscription(CameraInfo, 'camera_info', self._on_camera_info, 10)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.timer = self.create_timer(1.0 / self.values['rate_hz'], self._step)
+
+    def _on_set_parameters(self, parameters) -> SetParametersResult:
+        values = dict(self.values)
+        for parameter in parameters:
+            if parameter.name in DEFAULTS:
+                expected = type(DEFAULTS[parameter.name])
+                if type(parameter.value) is not expected:
+                    return SetParametersResult(successful=False,
+                                               reason=f'{parameter.name} must be {expected.__name__}')
+                values[parameter.name] = parameter.value
+        reasons = problems(values)
+        if reasons:
+            return SetParametersResult(successful=False, reason='; '.join(reasons))
+        self.values = values
+        axis, self.zoom_gains = gains_from(values)
+        self.pan.gains = self.tilt.gains = axis
+        return SetParametersResult(successful=True)
+
+    def _on_camera_info(self, msg: CameraInfo) -> None:
+        if msg.k[0] > 0 and msg.k[4] > 0 and msg.width > 0 and msg.height > 0:
+            self.camera = msg
+
+    def _on_detection(self, msg: Detection2D) -> None:
+        self.detection = msg
+        self.detection_time = time.monotonic()
+
+    def _intrinsics(self) -> tuple:
+        if self.camera is not None:
+            k = self.camera.k
+            return k[0], k[4], k[2], k[5], self.camera.width, self.camera.height
+        width, height = self.values['image_width'], self.values['image_height']
+        return (*intrinsics_from_fov(self.values['hfov_deg'], width, height), width, height)
+
+    def _detection_age(self) -> float:
+        stamp = self.detection.header.stamp
+        if stamp.sec == 0 and stamp.nanosec == 0:
+            return time.monotonic() - self.detection_time
+        now = self.get_clock().now().nanoseconds
+        return max(0.0, (now - stamp.sec * 1_000_000_000 - stamp.nanosec) / 1e9)
+
+    def _step(self) -> None:
+        now = time.monotonic()
+        if self.detection is None or self._detection_age() > self.values['timeout_s']:
+            if self.active:  # one zero command, then silence until the next detection
+                self._publish(0.0, 0.0, 0.0)
+                self.pan.reset()
+                self.tilt.reset()
+                self.active = False
+            return
+        dt = 1.0 / self.values['rate_hz'] if self.last_update is None else now - self.last_update
+        self.last_update = now
+        fx, fy, cx, cy, width, height = self._intrinsics()
+        bbox = self.detection.bbox
+        u, v = bbox.center.position.x, bbox.center.position.y
+        pan_error, tilt_error = angular_errors(u, v, fx, fy, cx, cy)
+        # REP 103: positive pan turns left, so a target right of centre needs a negative pan rate.
+        pan_rate = -self.values['pan_sign'] * self.pan.update(pan_error, dt)
+        tilt_rate = self.values['tilt_sign'] * self.tilt.update(tilt_error, dt)
+        box = (u - bbox.size_x / 2, v - bbox.size_y / 2, bbox.size_x, bbox.size_y)
+        self._publish(pan_rate, tilt_rate, zoom_rate(box, width, height, self.zoom_gains))
+        self.active = True
+
+    def _publish(self, pan: float, tilt: float, zoom: float) -> None:
+        names = [self.values['pan_joint'], self.values['tilt_joint'], self.values['zoom_joint']]
+        cmd = JointState(name=names, velocity=[float(pan), float(tilt), float(zoom)])
+        cmd.header.stamp = self.get_clock().now().to_msg()
+        self.cmd_pub.publish(cmd)
+        twist = Twist()
+        twist.angular.z, twist.angular.y, twist.linear.x = float(pan), float(tilt), float(zoom)
+        self.twist_pub.publish(twist)
 
 
 def main(args: Optional[List[str]] = None) -> int:
@@ -8,10 +150,23 @@ def main(args: Optional[List[str]] = None) -> int:
     argv = sys.argv if args is None else args
     if '--help' in argv or '-h' in argv:
         print('usage: ptz_controller_node --ros-args --params-file ptz.yaml '
-              '-r detection:=/tracker_node/detection')
+              '-r detection:=/tracker_node/detection -r camera_info:=/camera/camera_info')
         return 0
-    print('ptz_controller_node: not implemented yet', file=sys.stderr)
-    return 1
+    rclpy.init(args=argv)
+    try:
+        node = PtzControllerNode()
+    except ValueError as exc:
+        rclpy.logging.get_logger('ptz_controller_node').fatal(str(exc))
+        rclpy.try_shutdown()
+        return 1
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
 
 
 if __name__ == '__main__':

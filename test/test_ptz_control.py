@@ -1,0 +1,128 @@
+"""The PTZ control law alone, then ptz_controller_node over DDS."""
+import math
+
+import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from vision_msgs.msg import Detection2D
+
+from ros_harness import Client, start_node, stop_node
+from siamtpn_ros.ptz_control import (angular_errors, AxisController, AxisGains, intrinsics_from_fov,
+                                     zoom_rate, ZoomGains)
+
+DT = 1 / 30
+
+
+def test_angular_error_signs_and_values() -> None:
+    fx, fy, cx, cy = intrinsics_from_fov(90.0, 1280, 720)
+    assert fx == pytest.approx(640.0)
+    pan, tilt = angular_errors(1280, 360, fx, fy, cx, cy)
+    assert pan == pytest.approx(math.pi / 4) and tilt == 0.0
+    assert angular_errors(100, 600, fx, fy, cx, cy)[0] < 0 < angular_errors(100, 600, fx, fy, cx, cy)[1]
+
+
+def test_deadband_gives_zero_and_no_integral() -> None:
+    axis = AxisController(AxisGains(deadband=0.01))
+    for _ in range(100):
+        assert axis.update(0.009, DT) == 0.0
+    assert axis.integral == 0.0
+
+
+def test_rate_clamp_and_acceleration_limit() -> None:
+    gains = AxisGains(kp=100.0, max_rate=1.0, max_accel=3.0)
+    axis = AxisController(gains)
+    outputs = [axis.update(0.5, DT) for _ in range(60)]
+    steps = [b - a for a, b in zip([0.0] + outputs, outputs)]
+    assert max(abs(s) for s in steps) <= gains.max_accel * DT + 1e-12
+    assert max(outputs) == pytest.approx(1.0) and all(abs(o) <= 1.0 for o in outputs)
+
+
+def test_anti_windup_keeps_integral_bounded_under_saturation() -> None:
+    axis = AxisController(AxisGains(kp=100.0, ki=1.0, max_rate=0.5, integral_limit=10.0))
+    for _ in range(300):
+        axis.update(0.3, DT)
+    assert axis.integral < 0.05, 'integral kept growing while the output was saturated'
+
+
+def test_integral_is_limited() -> None:
+    axis = AxisController(AxisGains(kp=0.0, ki=1.0, kd=0.0, integral_limit=0.2, max_rate=10.0))
+    for _ in range(600):
+        axis.update(0.1, DT)
+    assert axis.integral == pytest.approx(0.2)
+
+
+def test_zoom_band_centre_gate_and_edge() -> None:
+    gains = ZoomGains(target_fraction=0.25, band=0.05, centre_gate=0.1, edge_margin=0.1)
+    assert zoom_rate((600, 320, 64, 72), 1280, 720, gains) > 0          # small, centred: zoom in
+    assert zoom_rate((300, 320, 64, 72), 1280, 720, gains) == 0.0       # small, off centre: wait
+    assert zoom_rate((540, 270, 200, 180), 1280, 720, gains) == 0.0     # within band
+    assert zoom_rate((400, 150, 480, 420), 1280, 720, gains) < 0        # too big: zoom out
+    assert zoom_rate((10, 320, 64, 72), 1280, 720, gains) == -gains.max_rate  # near the edge
+
+
+def test_bad_gains_are_reported() -> None:
+    assert AxisGains(kp=-1.0).problems() and AxisGains(max_rate=0.0).problems()
+    assert ZoomGains(target_fraction=1.5).problems() and not ZoomGains().problems()
+
+
+def detection_at(u: float, v: float, node) -> Detection2D:
+    msg = Detection2D()
+    msg.header.stamp = node.get_clock().now().to_msg()
+    msg.bbox.center.position.x, msg.bbox.center.position.y = float(u), float(v)
+    msg.bbox.size_x, msg.bbox.size_y = 100.0, 100.0
+    return msg
+
+
+@pytest.fixture(scope='module')
+def controller(ros_env):
+    process = start_node('ptz_controller_node', ros_env, {'timeout_s': 0.3, 'rate_hz': 20.0},
+                         remaps=['detection:=/ptz_test/detection'])
+    client = Client('ptz_test_client')
+    commands = []
+    reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+    client.node.create_subscription(JointState, '/ptz_controller_node/cmd', commands.append, reliable)
+    publisher = client.node.create_publisher(Detection2D, '/ptz_test/detection', reliable)
+    assert client.spin_until(lambda: publisher.get_subscription_count() > 0, 60), stop_node(process)
+    yield client, publisher, commands
+    client.close()
+    stop_node(process)
+
+
+@pytest.mark.parametrize('u, v, pan_sign, tilt_sign', [(1100, 360, -1, 0), (200, 360, 1, 0),
+                                                       (640, 650, 0, 1), (640, 60, 0, -1)])
+def test_node_command_signs_follow_rep103(controller, u, v, pan_sign, tilt_sign):
+    client, publisher, commands = controller
+    client.spin_for(0.6)
+    commands.clear()
+    for _ in range(10):
+        publisher.publish(detection_at(u, v, client.node))
+        client.spin_for(0.05)
+    active = [c for c in commands if any(c.velocity)]
+    assert active, 'no command while detections arrive'
+    pan, tilt, _ = active[-1].velocity
+    assert list(active[-1].name) == ['pan_joint', 'tilt_joint', 'zoom_joint']
+    assert (pan > 0) - (pan < 0) == pan_sign and (tilt > 0) - (tilt < 0) == tilt_sign
+    assert all(abs(c.velocity[0]) <= 1.5 and abs(c.velocity[1]) <= 1.5 for c in commands)
+
+
+def test_node_stops_within_timeout_then_is_silent(controller):
+    client, publisher, commands = controller
+    for _ in range(10):
+        publisher.publish(detection_at(1000, 500, client.node))
+        client.spin_for(0.05)
+    commands.clear()
+    client.spin_for(1.5)
+    assert commands, 'no zero command after detections stopped'
+    assert list(commands[-1].velocity) == [0.0, 0.0, 0.0]
+    assert len(commands) <= 0.3 * 20 + 2, f'{len(commands)} commands after the stop: not silent'
+    zeros = [c for c in commands if not any(c.velocity)]
+    assert len(zeros) == 1
+
+
+def test_node_refuses_bad_parameters(controller):
+    client, _, _ = controller
+    result = client.set_parameters('ptz_controller_node', {'max_rate': -1.0})[0]
+    assert not result.successful and 'max_rate' in result.reason
+    result = client.set_parameters('ptz_controller_node', {'kp': 'fast'})[0]
+    assert not result.successful
+    assert client.set_parameters('ptz_controller_node', {'kp': 1.5})[0].successful

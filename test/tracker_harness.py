@@ -1,0 +1,97 @@
+"""A tracker_node under test, fed one frame at a time over DDS, and image message builders."""
+import cv2
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CompressedImage, Image
+from vision_msgs.msg import Detection2D
+
+from ros_harness import Client, start_node, stop_node
+
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def encode(rgb: np.ndarray, encoding: str, pad: int = 0) -> Image:
+    """Build an Image message of the RGB frame in `encoding`, rows padded by `pad` bytes."""
+    conversions = {'rgb8': None, 'bgr8': cv2.COLOR_RGB2BGR, 'rgba8': cv2.COLOR_RGB2RGBA,
+                   'bgra8': cv2.COLOR_RGB2BGRA, 'mono8': cv2.COLOR_RGB2GRAY}
+    code = conversions[encoding]
+    pixels = rgb if code is None else cv2.cvtColor(rgb, code)
+    height, width = pixels.shape[:2]
+    rows = pixels.reshape(height, -1)
+    padded = np.zeros((height, rows.shape[1] + pad), np.uint8)
+    padded[:, :rows.shape[1]] = rows
+    return Image(height=height, width=width, encoding=encoding, step=padded.shape[1], data=padded.tobytes())
+
+
+def as_rgb_seen_by_node(rgb: np.ndarray, encoding: str) -> np.ndarray:
+    if encoding == 'mono8':
+        return cv2.cvtColor(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), cv2.COLOR_GRAY2RGB)
+    return rgb
+
+
+class TrackerUnderTest:
+    """A running tracker_node and a client that feeds it frames one at a time (lockstep)."""
+
+    def __init__(self, env: dict, weights, **parameters) -> None:
+        params = {'weights': str(weights), 'image_reliability': 'reliable', 'score_threshold': 0.0,
+                  'max_frame_age_ms': 0.0, **parameters}
+        self.process = start_node('tracker_node', env, params, remaps=['image:=/test/image'])
+        self.client = Client('tracker_test_client')
+        node = self.client.node
+        self.detections, self.timings = [], []
+        node.create_subscription(Detection2D, '/tracker_node/detection', self.detections.append, RELIABLE)
+        node.create_subscription(DiagnosticArray, '/tracker_node/timing', self.timings.append, RELIABLE)
+        self.image_pub = node.create_publisher(Image, '/test/image', RELIABLE)
+        self.compressed_pub = node.create_publisher(CompressedImage, '/test/image/compressed', RELIABLE)
+        self.init_pub = node.create_publisher(Detection2D, '/tracker_node/init', RELIABLE)
+        self.stamp = 0
+        ready = self.client.spin_until(lambda: self.image_pub.get_subscription_count() > 0
+                                       or self.compressed_pub.get_subscription_count() > 0, 60)
+        assert ready, f'tracker_node did not subscribe:\n{self.close()}'
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Publish blank frames until one is answered, so discovery is complete both ways."""
+        blank = np.zeros((8, 8, 3), np.uint8)
+        msg = encode(blank, 'rgb8')
+        if self.compressed_pub.get_subscription_count() > 0:
+            msg = CompressedImage(format='png', data=cv2.imencode('.png', blank)[1].tobytes())
+        publisher = self.compressed_pub if isinstance(msg, CompressedImage) else self.image_pub
+        for _ in range(60):
+            publisher.publish(msg)
+            if self.client.spin_until(lambda: len(self.timings) > 0, 0.5):
+                break
+        assert self.timings, f'tracker_node never answered a frame:\n{self.close()}'
+        self.client.spin_for(0.3)
+        self.timings.clear()
+
+    def publish(self, msg, wait_timing: bool = True) -> dict:
+        """Publish one frame with a fresh stamp; wait for its timing message when tracking."""
+        self.stamp += 1
+        msg.header.stamp.sec, msg.header.frame_id = self.stamp, 'camera'
+        count = len(self.timings)
+        (self.compressed_pub if isinstance(msg, CompressedImage) else self.image_pub).publish(msg)
+        if wait_timing:
+            assert self.client.spin_until(lambda: len(self.timings) > count, 30), 'no timing for frame'
+            status = self.timings[-1].status[0]
+            return {kv.key: kv.value for kv in status.values}
+        self.client.spin_for(0.2)
+        return {}
+
+    def set_target(self, box) -> tuple:
+        result = self.client.set_parameters('tracker_node', {'target_box': box})[0]
+        return result.successful, result.reason
+
+    def last_box(self) -> tuple:
+        det = self.detections[-1]
+        return (det.bbox.center.position.x, det.bbox.center.position.y, det.bbox.size_x, det.bbox.size_y)
+
+    def close(self) -> str:
+        self.client.close()
+        return stop_node(self.process)
+
+
+def expected_centre_size(box) -> tuple:
+    x, y, w, h = box
+    return (x + w / 2.0, y + h / 2.0, w, h)
