@@ -16,7 +16,6 @@ import time
 
 import numpy as np
 import rclpy
-import torch
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import SetParameters
@@ -25,8 +24,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
 from vision_msgs.msg import Detection2D
 
-from siamtpn_core import SiamTPN
-from siamtpn_core.checkpoint import save_checkpoint
+from siamtpn_core.checkpoint import save_random_checkpoint
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
@@ -49,13 +47,8 @@ def make_frames(count: int, height: int = 360, width: int = 640):
 
 
 def random_checkpoint(folder: str) -> str:
-    torch.manual_seed(0)
-    model = SiamTPN()
-    with torch.no_grad():
-        for tower in (model.head.cls_head, model.head.box_head):
-            tower[2].weight.mul_(1e-3)
     path = os.path.join(folder, 'random_siamtpn.pt')
-    save_checkpoint(path, model.state_dict(), {})
+    save_random_checkpoint(path, seed=0)
     return path
 
 

@@ -5,7 +5,6 @@ Those are rebuilt as inert placeholders; every other global outside a small allo
 rebuilding functions is refused, so a crafted pickle cannot run code.
 """
 import collections
-import hashlib
 import os
 import pickle
 import zipfile
@@ -129,10 +128,16 @@ def save_checkpoint(path: str, state_dict: Mapping[str, torch.Tensor], config: M
                path)
 
 
-def file_digest(path: str) -> str:
-    """SHA-256 of a file, for cache keys."""
-    digest = hashlib.sha256()
-    with open(path, 'rb') as handle:
-        for chunk in iter(lambda: handle.read(1 << 20), b''):
-            digest.update(chunk)
-    return digest.hexdigest()
+def save_random_checkpoint(path: str, seed: int = 0) -> None:
+    """Write seeded random SiamTPN weights in the project format, for tests and the weightless demo.
+
+    PyTorch's default init saturates the outputs (scores of exactly 1.0), so the two output convolutions
+    are scaled down to put scores and boxes in a realistic, discriminating range.
+    """
+    from .models.siamtpn import SiamTPN
+    torch.manual_seed(seed)
+    model = SiamTPN()
+    with torch.no_grad():
+        for tower in (model.head.cls_head, model.head.box_head):
+            tower[2].weight.mul_(1e-3)
+    save_checkpoint(path, model.state_dict(), {})

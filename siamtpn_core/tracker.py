@@ -9,7 +9,7 @@ import torch
 
 from .backends import InferenceBackend, create_backend
 from .checkpoint import check_state_dict, load_state_dict
-from .errors import InvalidBoxError, NotInitializedError
+from .errors import NotInitializedError
 from .models.config import SiamTPNConfig
 from .models.siamtpn import SiamTPN
 from .preprocessing import sample_target
@@ -183,4 +183,4 @@ def load_model(path: str) -> SiamTPN:
     return model.eval()
 
 
-__all__ = ['Tracker', 'TrackerConfig', 'TrackResult', 'TrackState', 'InvalidBoxError', 'load_model']
+__all__ = ['Tracker', 'TrackerConfig', 'TrackResult', 'TrackState', 'load_model']

@@ -3,14 +3,13 @@ import sys
 import time
 from typing import List, Optional
 
-import rclpy
 from geometry_msgs.msg import Twist
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, JointState
 from vision_msgs.msg import Detection2D
 
+from .node_runner import run_node
 from .ptz_control import angular_errors, AxisController, AxisGains, intrinsics_from_fov, zoom_rate, ZoomGains
 
 DEFAULTS = {
@@ -152,21 +151,7 @@ def main(args: Optional[List[str]] = None) -> int:
         print('usage: ptz_controller_node --ros-args --params-file ptz.yaml '
               '-r detection:=/tracker_node/detection -r camera_info:=/camera/camera_info')
         return 0
-    rclpy.init(args=argv)
-    try:
-        node = PtzControllerNode()
-    except ValueError as exc:
-        rclpy.logging.get_logger('ptz_controller_node').fatal(str(exc))
-        rclpy.try_shutdown()
-        return 1
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('ptz_controller_node', argv, PtzControllerNode)
 
 
 if __name__ == '__main__':

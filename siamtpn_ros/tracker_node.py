@@ -3,16 +3,15 @@ import itertools
 import sys
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import List, Optional
 
 import cv2
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CompressedImage, Image
@@ -25,6 +24,7 @@ from siamtpn_core.errors import SiamTPNError
 from . import messages, tracker_parameters as params
 from .frame_buffer import FrameBuffer
 from .image_conversion import compressed_to_rgb, image_to_rgb, ImageConversionError, rgb_to_bgr8_bytes
+from .node_runner import run_node
 
 THROTTLE_S = 2.0
 
@@ -177,7 +177,6 @@ class TrackerNode(Node):
         self._work.trigger()
 
     def _update_tracker_config(self, name: str, value) -> None:
-        from dataclasses import replace
         self.tracker.config = replace(self.tracker.config, **{name: value})
 
     # --- inference (inference group) ----------------------------------------------------------
@@ -297,24 +296,8 @@ def main(args: Optional[List[str]] = None) -> int:
               '-r image:=/camera/image_raw\n'
               f"parameters: {', '.join(params.DEFAULTS)}, target_box")
         return 0
-    rclpy.init(args=argv)
-    try:
-        node = TrackerNode()
-    except ValueError as exc:
-        rclpy.logging.get_logger('tracker_node').fatal(str(exc))
-        rclpy.try_shutdown()
-        return 1
-    executor = MultiThreadedExecutor(num_threads=3)
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    # Three threads: frames, inference and control each have a callback group of their own.
+    return run_node('tracker_node', argv, TrackerNode, lambda: MultiThreadedExecutor(num_threads=3))
 
 
 if __name__ == '__main__':

@@ -37,17 +37,9 @@ def reference_checkpoint(reference_dir: pathlib.Path) -> pathlib.Path:
 @pytest.fixture(scope='session')
 def project_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
     """Write a checkpoint in the project format with seeded random weights (needs no ../shared)."""
-    import torch
-
-    from siamtpn_core import SiamTPN
-    from siamtpn_core.checkpoint import save_checkpoint
-    torch.manual_seed(0)
-    model = SiamTPN()
-    with torch.no_grad():  # default init saturates the outputs; scale them into a realistic range
-        for tower in (model.head.cls_head, model.head.box_head):
-            tower[2].weight.mul_(1e-3)
+    from siamtpn_core.checkpoint import save_random_checkpoint
     path = tmp_path_factory.mktemp('ckpt') / 'random.pt'
-    save_checkpoint(str(path), model.state_dict(), {})
+    save_random_checkpoint(str(path), seed=0)
     return path
 
 
