@@ -28,6 +28,7 @@ setup(
             'tracker_node = siamtpn_ros.tracker_node:main',
             'ptz_controller_node = siamtpn_ros.ptz_controller_node:main',
             'track_sequence = siamtpn_core.cli.track_sequence:main',
+            'train = siamtpn_core.cli.train:main',
         ],
     },
 )

@@ -5,8 +5,8 @@ tracker_node:
     backend: torch
     precision: fp32
     threads: 1
-    search_size: 320
-    template_size: 80
+    search_size: 0            # 0: the size the checkpoint was trained for (320 for official models)
+    template_size: 0          # 0: the checkpoint's own (80)
     search_factor: 5.0
     template_factor: 1.5
     hanning_factor: 0.01

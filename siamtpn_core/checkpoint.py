@@ -85,7 +85,9 @@ def _extract_state_dict(obj: Any, path: str) -> Tuple[Dict[str, torch.Tensor], D
     if isinstance(obj, Mapping) and obj.get('format') == PROJECT_FORMAT:
         return dict(obj['state_dict']), dict(obj.get('config', {}))
     if isinstance(obj, Mapping) and isinstance(obj.get('net'), Mapping):
-        return dict(obj['net']), {}
+        # Our training checkpoints keep the official layout and add the model's configuration.
+        config = obj.get('siamtpn_config')
+        return dict(obj['net']), dict(config) if isinstance(config, Mapping) else {}
     if isinstance(obj, Mapping) and obj and all(isinstance(v, torch.Tensor) for v in obj.values()):
         return dict(obj), {}
     raise CheckpointError(f'{path}: no SiamTPN state_dict found (expected an official checkpoint with '

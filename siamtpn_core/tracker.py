@@ -96,11 +96,15 @@ class Tracker:
     @classmethod
     def from_checkpoint(cls, path: str, backend: str = 'torch', threads: Optional[int] = 1,
                         precision: str = 'fp32', **settings: object) -> 'Tracker':
-        """Load an official, bare or project checkpoint; `settings` override TrackerConfig fields."""
+        """Load an official, bare or project checkpoint; `settings` override TrackerConfig fields.
+
+        Crop sizes default to the ones the checkpoint's network was built for.
+        """
         if threads is not None:
             torch.set_num_threads(int(threads))
         model = load_model(path)
-        config = replace(TrackerConfig(), **settings)
+        sizes = {'search_size': model.config.search_size, 'template_size': model.config.template_size}
+        config = replace(TrackerConfig(), **{**sizes, **settings})
         return cls(create_backend(backend, model, precision), config, model.config)
 
     @property

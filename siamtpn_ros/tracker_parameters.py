@@ -11,8 +11,8 @@ DEFAULTS: Dict[str, Tuple[Any, str]] = {
     'backend': ('torch', 'inference backend'),
     'precision': ('fp32', 'inference precision'),
     'threads': (1, 'CPU threads for inference'),
-    'search_size': (320, 'search crop side in pixels'),
-    'template_size': (80, 'template crop side in pixels'),
+    'search_size': (0, "search crop side in pixels; 0: the checkpoint's own (320 for official models)"),
+    'template_size': (0, "template crop side in pixels; 0: the checkpoint's own (80)"),
     'search_factor': (5.0, 'search crop side / sqrt(box area)'),
     'template_factor': (1.5, 'template crop side / sqrt(box area)'),
     'hanning_factor': (0.01, 'weight of the cosine window on the score map'),
@@ -30,8 +30,8 @@ RESTART_ONLY = ('weights', 'backend', 'precision', 'threads', 'search_size', 'te
 
 _CHECKS: Dict[str, Tuple[Callable[[Any], bool], str]] = {
     'threads': (lambda v: v >= 1, 'must be >= 1'),
-    'search_size': (lambda v: v >= 64 and v % 16 == 0, 'must be a multiple of 16, >= 64'),
-    'template_size': (lambda v: v >= 32 and v % 16 == 0, 'must be a multiple of 16, >= 32'),
+    'search_size': (lambda v: v == 0 or (v >= 64 and v % 16 == 0), 'must be 0 or a multiple of 16, >= 64'),
+    'template_size': (lambda v: v == 0 or (v >= 32 and v % 16 == 0), 'must be 0 or a multiple of 16, >= 32'),
     'search_factor': (lambda v: v > 0, 'must be > 0'),
     'template_factor': (lambda v: v > 0, 'must be > 0'),
     'hanning_factor': (lambda v: 0 <= v <= 1, 'must be in [0, 1]'),

@@ -1,6 +1,6 @@
 """Plain configuration of the SiamTPN network."""
 from dataclasses import dataclass, field
-from typing import Tuple
+from typing import Dict, Tuple
 
 
 @dataclass(frozen=True)
@@ -28,3 +28,11 @@ class SiamTPNConfig:
         for _ in range(4):
             size = (size - 1) // 2 + 1
         return size
+
+
+PRESETS: Dict[str, SiamTPNConfig] = {
+    'official': SiamTPNConfig(),
+    # ShuffleNetV2 0.5x, one narrow fusion block, 256 px search: trainable from scratch on two CPU cores.
+    'demo': SiamTPNConfig(stage_channels=(24, 48, 96, 192), width=96, heads=4, neck_blocks=1,
+                          head_channels=64, search_size=256, unused_blocks=()),
+}

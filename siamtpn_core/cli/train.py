@@ -1,0 +1,97 @@
+"""Train SiamTPN: `train --data procedural:1 --data got10k:/data/got10k/train:1 --output runs/x`.
+
+Distributed: `torchrun --nproc_per_node N -m siamtpn_core.cli.train ...` (gloo on CPU, nccl on GPUs).
+"""
+import argparse
+import os
+import sys
+from dataclasses import replace
+from typing import List, Optional, Sequence, Tuple
+
+from ..models.config import PRESETS
+from ..training.datasets import DatasetEntryError, PairSource, open_source
+from ..training.trainer import Trainer, TrainSettings, export_model, latest_checkpoint
+
+
+def parse_data(specs: Sequence[str], seed: int) -> Tuple[List[PairSource], List[float]]:
+    """`kind:root:ratio` (or `procedural:ratio`) specifications to sources and mixing ratios."""
+    sources, ratios = [], []
+    for spec in specs:
+        parts = spec.split(':')
+        kind = parts[0]
+        if kind == 'procedural':
+            root, ratio = '', parts[1] if len(parts) > 1 else '1'
+        elif len(parts) >= 2:
+            root = ':'.join(parts[1:-1]) if len(parts) > 2 else parts[1]
+            ratio = parts[-1] if len(parts) > 2 else '1'
+        else:
+            raise ValueError(f'--data {spec!r}: expected kind:root[:ratio] or procedural[:ratio]')
+        sources.append(open_source(kind, root, seed=seed))
+        ratios.append(float(ratio))
+    return sources, ratios
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Command-line options; defaults follow the official recipe."""
+    defaults = TrainSettings(output_dir='')
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument('--data', action='append', default=[], metavar='KIND:ROOT:RATIO',
+                   help='a training source: got10k, lasot, trackingnet, coco (with a root) or procedural; '
+                        'repeat to mix (default: procedural:1)')
+    p.add_argument('--output', required=True, help='run folder: checkpoints, train_log.csv, loss.png')
+    p.add_argument('--model', choices=sorted(PRESETS), default='official', help='network configuration')
+    p.add_argument('--search-size', type=int, help='override the configuration\'s search crop size')
+    for name in ('epochs', 'lr_drop_epoch', 'pairs_per_epoch', 'batch_size', 'seed', 'workers', 'threads',
+                 'log_every'):
+        p.add_argument('--' + name.replace('_', '-'), type=int, default=getattr(defaults, name))
+    for name in ('lr', 'backbone_lr_scale', 'weight_decay', 'grad_clip', 'max_minutes'):
+        p.add_argument('--' + name.replace('_', '-'), type=float, default=getattr(defaults, name))
+    p.add_argument('--train-stem', action='store_true', help='train conv1 (frozen in the recipe)')
+    p.add_argument('--train-backbone-norm', action='store_true',
+                   help='train the backbone BatchNorms (frozen in the recipe; helps from scratch)')
+    p.add_argument('--backbone-weights', default='',
+                   help='ImageNet ShuffleNetV2 weights (torchvision layout)')
+    p.add_argument('--resume', default='', help="a checkpoint to continue from, or 'auto' for the latest")
+    p.add_argument('--export', default='', help='after training, write the final weights here (deployable)')
+    return p
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point of the `train` executable."""
+    args = build_parser().parse_args(argv)
+    model = PRESETS[args.model]
+    if args.search_size:
+        model = replace(model, search_size=args.search_size)
+    settings = TrainSettings(
+        output_dir=args.output, epochs=args.epochs, lr_drop_epoch=args.lr_drop_epoch,
+        pairs_per_epoch=args.pairs_per_epoch, batch_size=args.batch_size, lr=args.lr,
+        backbone_lr_scale=args.backbone_lr_scale, weight_decay=args.weight_decay, grad_clip=args.grad_clip,
+        freeze_stem=not args.train_stem, freeze_backbone_norm=not args.train_backbone_norm, seed=args.seed,
+        workers=args.workers, threads=args.threads, log_every=args.log_every, max_minutes=args.max_minutes,
+        backbone_weights=args.backbone_weights)
+    try:
+        sources, ratios = parse_data(args.data or ['procedural:1'], args.seed)
+    except (DatasetEntryError, ValueError) as exc:
+        print(f'train: {exc}', file=sys.stderr)
+        return 2
+    os.makedirs(args.output, exist_ok=True)
+    trainer = Trainer(model, settings, sources, ratios)
+    resume = latest_checkpoint(args.output) if args.resume == 'auto' else args.resume
+    if resume:
+        trainer.resume(resume)
+        if trainer.is_main:
+            print(f'resumed from {resume} (epoch {trainer.epoch})')
+    try:
+        trainer.train()
+    except KeyboardInterrupt:
+        print('interrupted; the last finished epoch is saved, continue with --resume auto', file=sys.stderr)
+        return 130
+    if args.export and trainer.is_main:
+        final = latest_checkpoint(args.output)
+        export_model(final, args.export)
+        print(f'exported {final} -> {args.export}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Training SiamTPN: dataset readers, pair sampling, labels, losses and the (distributed) loop."""

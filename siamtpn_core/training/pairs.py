@@ -1,0 +1,138 @@
+"""From a frame pair to network inputs: jittered crops, joint augmentation and grid labels."""
+import math
+from dataclasses import dataclass
+from typing import Dict, Optional, Sequence, Tuple
+
+import cv2
+import numpy as np
+import torch
+
+from ..backends.base import IMAGENET_MEAN, IMAGENET_STD
+from .datasets import FramePair
+
+
+@dataclass(frozen=True)
+class PairSettings:
+    """The official SiamTPN training crops and augmentation."""
+
+    template_factor: float = 1.5
+    template_size: int = 80
+    search_factor: float = 5.0
+    search_size: int = 320
+    center_jitter: float = 4.5
+    scale_jitter: float = 0.25
+    gray_probability: float = 0.05
+    flip_probability: float = 0.5
+    brightness_jitter: float = 0.2
+    positive_centerness: float = 0.01
+
+
+def jitter_box(box: np.ndarray, rng: np.random.Generator, center_jitter: float,
+               scale_jitter: float) -> np.ndarray:
+    """Size × exp(N(0,1)·scale_jitter); centre moved uniformly within ± sqrt(area)·center_jitter / 2."""
+    size = box[2:4] * np.exp(rng.standard_normal(2) * scale_jitter)
+    max_offset = math.sqrt(float(size[0] * size[1])) * center_jitter
+    centre = box[0:2] + 0.5 * box[2:4] + max_offset * (rng.random(2) - 0.5)
+    return np.concatenate([centre - 0.5 * size, size])
+
+
+def crop_pair_frame(image: np.ndarray, crop_box: np.ndarray, target_box: np.ndarray, factor: float,
+                    output_size: int) -> Optional[Tuple[np.ndarray, np.ndarray]]:
+    """Square crop of side ceil(sqrt(w·h)·factor) around `crop_box`, resized in one affine warp.
+
+    Returns the crop and `target_box` in crop pixels, or None when the crop holds no image pixel.
+    """
+    side = math.ceil(math.sqrt(float(crop_box[2] * crop_box[3])) * factor)
+    if side < 1:
+        return None
+    x1 = round(crop_box[0] + 0.5 * crop_box[2] - 0.5 * side)
+    y1 = round(crop_box[1] + 0.5 * crop_box[3] - 0.5 * side)
+    height, width = image.shape[:2]
+    if x1 >= width or y1 >= height or x1 + side <= 0 or y1 + side <= 0:
+        return None
+    scale = output_size / side
+    matrix = np.float32([[scale, 0, -scale * x1], [0, scale, -scale * y1]])
+    crop = cv2.warpAffine(image, matrix, (output_size, output_size), flags=cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    box = np.array([(target_box[0] - x1) * scale, (target_box[1] - y1) * scale,
+                    target_box[2] * scale, target_box[3] * scale])
+    return crop, box
+
+
+def to_tensor(crop: np.ndarray) -> torch.Tensor:
+    """uint8 HWC RGB to a normalised CHW float tensor."""
+    x = torch.from_numpy(crop).permute(2, 0, 1).float().div_(255.0)
+    mean = torch.tensor(IMAGENET_MEAN).view(3, 1, 1)
+    std = torch.tensor(IMAGENET_STD).view(3, 1, 1)
+    return (x - mean) / std
+
+
+def grid_labels(box_xyxy: np.ndarray, grid: int, positive_centerness: float
+                ) -> Tuple[np.ndarray, np.ndarray]:
+    """Labels on the grid for a normalised target box.
+
+    Returns `positive` (grid², bool: centerness > threshold) and `inside` (grid², bool: the point
+    lies inside the box, where the box is regressed). Centerness is the product over x and y of
+    min(d1, d2) / max(d1, d2), the distances from the point to the box's two sides.
+    """
+    points = (np.arange(grid) + 0.5) / grid
+    x1, y1, x2, y2 = box_xyxy
+
+    def axis_centerness(lo: float, hi: float) -> np.ndarray:
+        d1, d2 = points - lo, hi - points
+        inside = (d1 > 0) & (d2 > 0)
+        ratio = np.where(inside, np.minimum(d1, d2) / np.maximum(np.maximum(d1, d2), 1e-12), 0.0)
+        return ratio, inside
+
+    cx, in_x = axis_centerness(x1, x2)
+    cy, in_y = axis_centerness(y1, y2)
+    centerness = np.outer(cy, cx).reshape(-1)
+    inside = np.outer(in_y, in_x).reshape(-1)
+    return centerness > positive_centerness, inside
+
+
+class PairProcessor:
+    """Makes one training sample from a frame pair, or None when the draw must be rejected."""
+
+    def __init__(self, settings: PairSettings, grid: int) -> None:
+        self.settings = settings
+        self.grid = grid
+
+    def __call__(self, pair: FramePair, rng: np.random.Generator) -> Optional[Dict[str, torch.Tensor]]:
+        s = self.settings
+        template = crop_pair_frame(pair.template_image, pair.template_box, pair.template_box,
+                                   s.template_factor, s.template_size)
+        jittered = jitter_box(np.asarray(pair.search_box, dtype=np.float64), rng, s.center_jitter,
+                              s.scale_jitter)
+        search = crop_pair_frame(pair.search_image, jittered, pair.search_box, s.search_factor,
+                                 s.search_size)
+        if template is None or search is None:
+            return None
+        (t_crop, _), (s_crop, s_box) = template, search
+        t_crop, s_crop, s_box = self._augment(t_crop, s_crop, s_box, rng)
+        box_xyxy = np.clip(np.array([s_box[0], s_box[1], s_box[0] + s_box[2], s_box[1] + s_box[3]])
+                           / s.search_size, 0.0, 1.0)
+        if box_xyxy[2] - box_xyxy[0] <= 0 or box_xyxy[3] - box_xyxy[1] <= 0:
+            return None
+        positive, inside = grid_labels(box_xyxy, self.grid, s.positive_centerness)
+        return {'template': to_tensor(t_crop), 'search': to_tensor(s_crop),
+                'box': torch.tensor(box_xyxy, dtype=torch.float32),
+                'positive': torch.from_numpy(positive), 'inside': torch.from_numpy(inside)}
+
+    def _augment(self, template: np.ndarray, search: np.ndarray, box: np.ndarray,
+                 rng: np.random.Generator) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        s = self.settings
+        if rng.random() < s.gray_probability:
+            template, search = (cv2.cvtColor(cv2.cvtColor(c, cv2.COLOR_RGB2GRAY), cv2.COLOR_GRAY2RGB)
+                                for c in (template, search))
+        if rng.random() < s.flip_probability:
+            template, search = np.ascontiguousarray(template[:, ::-1]), np.ascontiguousarray(search[:, ::-1])
+            box = np.array([s.search_size - box[0] - box[2], box[1], box[2], box[3]])
+        gain = rng.uniform(1.0 - s.brightness_jitter, 1.0 + s.brightness_jitter)
+        template, search = (cv2.convertScaleAbs(c, alpha=gain) for c in (template, search))
+        return template, search, box
+
+
+def collate(samples: Sequence[Dict[str, torch.Tensor]]) -> Dict[str, torch.Tensor]:
+    """Stack a list of samples into a batch."""
+    return {key: torch.stack([s[key] for s in samples]) for key in samples[0]}

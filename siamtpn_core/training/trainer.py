@@ -1,0 +1,269 @@
+"""The training loop: AdamW with step decay, gradient clipping, DDP, resumable checkpoints, logs."""
+import csv
+import glob
+import json
+import os
+import re
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any, Dict, List, Optional, Sequence
+
+import torch
+import torch.distributed as dist
+from torch import nn
+from torch.nn.parallel import DistributedDataParallel
+from tqdm import tqdm
+
+from ..checkpoint import load_state_dict, save_checkpoint
+from ..models.config import SiamTPNConfig
+from ..models.siamtpn import SiamTPN
+from .datasets import PairSource
+from .losses import LossWeights, siamtpn_loss
+from .pairs import PairProcessor, PairSettings, collate
+from .sampling import PairDataset
+
+CHECKPOINT_PATTERN = 'SiamTPN_ep{epoch:04d}.pth.tar'
+LOG_FIELDS = ('epoch', 'step', 'pairs', 'loss', 'cls', 'giou', 'l1', 'lr', 'pairs_per_s', 'elapsed_s')
+
+
+@dataclass
+class TrainSettings:
+    """Optimisation settings; the defaults are the official recipe."""
+
+    output_dir: str
+    epochs: int = 100
+    lr_drop_epoch: int = 90
+    pairs_per_epoch: int = 60000
+    batch_size: int = 32
+    lr: float = 1e-4
+    backbone_lr_scale: float = 0.1
+    weight_decay: float = 1e-5
+    grad_clip: float = 0.1
+    freeze_stem: bool = True
+    freeze_backbone_norm: bool = True
+    seed: int = 0
+    workers: int = 0
+    threads: int = 1
+    log_every: int = 10
+    max_minutes: float = 0.0
+    backbone_weights: str = ''
+    loss_weights: LossWeights = field(default_factory=LossWeights)
+
+
+def distributed_context() -> Dict[str, int]:
+    """Rank and world size from torchrun's environment (1 process when absent)."""
+    return {'rank': int(os.environ.get('RANK', 0)), 'world': int(os.environ.get('WORLD_SIZE', 1)),
+            'local_rank': int(os.environ.get('LOCAL_RANK', 0))}
+
+
+def latest_checkpoint(output_dir: str) -> Optional[str]:
+    """Find the checkpoint of the highest epoch in `output_dir`/checkpoints, if any."""
+    paths = glob.glob(os.path.join(output_dir, 'checkpoints', 'SiamTPN_ep*.pth.tar'))
+    epochs = [(int(re.search(r'ep(\d+)', os.path.basename(p)).group(1)), p) for p in paths]
+    return max(epochs)[1] if epochs else None
+
+
+class Trainer:
+    """Trains a SiamTPN network on pairs from `sources` mixed by `ratios`."""
+
+    def __init__(self, model_config: SiamTPNConfig, settings: TrainSettings, sources: Sequence[PairSource],
+                 ratios: Sequence[float], pair_settings: Optional[PairSettings] = None) -> None:
+        self.settings = settings
+        self.context = distributed_context()
+        torch.set_num_threads(settings.threads)
+        cuda = torch.cuda.is_available()
+        self.device = torch.device(f'cuda:{self.context["local_rank"]}' if cuda else 'cpu')
+        if self.context['world'] > 1 and not dist.is_initialized():
+            dist.init_process_group('nccl' if self.device.type == 'cuda' else 'gloo')
+        torch.manual_seed(settings.seed)
+        self.model_config = model_config
+        self.model = SiamTPN(model_config).to(self.device)
+        if settings.backbone_weights:
+            load_backbone_weights(self.model, settings.backbone_weights)
+        self._freeze()
+        self.network: nn.Module = self.model
+        if self.context['world'] > 1:
+            self.network = DistributedDataParallel(self.model)
+        self.optimizer = torch.optim.AdamW(self._parameter_groups(), lr=settings.lr,
+                                           weight_decay=settings.weight_decay)
+        self.scheduler = torch.optim.lr_scheduler.StepLR(self.optimizer, settings.lr_drop_epoch, gamma=0.1)
+        pair_settings = pair_settings or PairSettings(template_size=model_config.template_size,
+                                                      search_size=model_config.search_size)
+        processor = PairProcessor(pair_settings, model_config.feature_size(pair_settings.search_size))
+        self.dataset = PairDataset(sources, ratios, processor, settings.pairs_per_epoch, settings.seed)
+        self.epoch = 0
+        self.history: List[Dict[str, float]] = []
+
+    @property
+    def is_main(self) -> bool:
+        """Rank 0 writes checkpoints, logs and plots."""
+        return self.context['rank'] == 0
+
+    def _freeze(self) -> None:
+        unused = tuple(f'.{name}.' for name in self.model_config.unused_blocks)
+        for name, parameter in self.model.named_parameters():
+            if any(u in name for u in unused):
+                parameter.requires_grad_(False)  # carried for checkpoint compatibility, never run
+        if self.settings.freeze_stem:
+            for parameter in self.model.backbone.body.conv1.parameters():
+                parameter.requires_grad_(False)
+        if self.settings.freeze_backbone_norm:
+            for module in self._backbone_norms():
+                for parameter in module.parameters():
+                    parameter.requires_grad_(False)
+
+    def _backbone_norms(self) -> List[nn.Module]:
+        return [m for m in self.model.backbone.modules() if isinstance(m, nn.BatchNorm2d)]
+
+    def _parameter_groups(self) -> List[Dict[str, Any]]:
+        backbone, rest = [], []
+        for name, parameter in self.model.named_parameters():
+            if parameter.requires_grad:
+                (backbone if name.startswith('backbone.') else rest).append(parameter)
+        backbone_lr = self.settings.lr * self.settings.backbone_lr_scale
+        return [{'params': rest}, {'params': backbone, 'lr': backbone_lr}]
+
+    def train(self) -> None:
+        """Run epochs up to `settings.epochs` (or until `max_minutes`), checkpointing after each."""
+        started = time.monotonic()
+        while self.epoch < self.settings.epochs:
+            self._train_epoch(self.epoch + 1)
+            self.epoch += 1
+            self.scheduler.step()
+            self._sync_buffers()
+            if self.is_main:
+                self.save(os.path.join(self.settings.output_dir, 'checkpoints',
+                                       CHECKPOINT_PATTERN.format(epoch=self.epoch)))
+                self._write_logs()
+            budget = self.settings.max_minutes * 60
+            if budget and time.monotonic() - started > budget and self.epoch < self.settings.epochs:
+                if self.is_main:
+                    print(f'time budget of {self.settings.max_minutes} min reached after epoch {self.epoch}; '
+                          'resume with --resume auto')
+                break
+
+    def _loader(self) -> torch.utils.data.DataLoader:
+        rank, world = self.context['rank'], self.context['world']
+        indices = list(range(rank, len(self.dataset), world))
+        return torch.utils.data.DataLoader(
+            torch.utils.data.Subset(self.dataset, indices), batch_size=self.settings.batch_size,
+            num_workers=self.settings.workers, collate_fn=collate, drop_last=True,
+            persistent_workers=False)
+
+    def _train_epoch(self, epoch: int) -> None:
+        self.dataset.set_epoch(epoch)
+        self.network.train()
+        if self.settings.freeze_backbone_norm:
+            for module in self._backbone_norms():
+                module.eval()
+        loader = self._loader()
+        progress = tqdm(loader, desc=f'epoch {epoch}/{self.settings.epochs}', disable=not self.is_main,
+                        unit='batch', dynamic_ncols=True)
+        tick, pairs = time.monotonic(), 0
+        for step, batch in enumerate(progress, start=1):
+            terms = self._step(batch)
+            pairs += self.settings.batch_size * self.context['world']
+            if step % self.settings.log_every == 0 or step == len(loader):
+                elapsed = time.monotonic() - tick
+                row = {'epoch': epoch, 'step': step, 'pairs': pairs,
+                       **{k: float(v) for k, v in terms.items()},
+                       'lr': self.optimizer.param_groups[0]['lr'], 'pairs_per_s': pairs / max(elapsed, 1e-9),
+                       'elapsed_s': elapsed}
+                self.history.append(row)
+                progress.set_postfix(loss=f'{row["loss"]:.3f}', pps=f'{row["pairs_per_s"]:.1f}')
+
+    def _step(self, batch: Dict[str, torch.Tensor]) -> Dict[str, torch.Tensor]:
+        batch = {k: v.to(self.device) for k, v in batch.items()}
+        cls_logits, box_ltrb = self.network(batch['template'], batch['search'])
+        terms = siamtpn_loss(cls_logits, box_ltrb, batch, self.settings.loss_weights)
+        self.optimizer.zero_grad(set_to_none=True)
+        terms['loss'].backward()
+        trainable = [p for p in self.model.parameters() if p.requires_grad]
+        nn.utils.clip_grad_norm_(trainable, self.settings.grad_clip)
+        self.optimizer.step()
+        return {k: v.detach() for k, v in terms.items()}
+
+    def _sync_buffers(self) -> None:
+        """Make every rank's BatchNorm statistics rank 0's, so all ranks hold the same model."""
+        if self.context['world'] > 1:
+            for buffer in self.model.buffers():
+                dist.broadcast(buffer, src=0)
+
+    def save(self, path: str) -> None:
+        """Write a resumable checkpoint in the official layout ('net', 'epoch', ...) plus our config."""
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        temporary = path + '.partial'
+        torch.save({'epoch': self.epoch, 'net_type': 'SiamTPN', 'net': self.model.state_dict(),
+                    'optimizer': self.optimizer.state_dict(), 'lr_scheduler': self.scheduler.state_dict(),
+                    'siamtpn_config': asdict(self.model_config), 'history': self.history,
+                    'train_settings': {k: v for k, v in asdict(self.settings).items()
+                                       if k != 'loss_weights'}},
+                   temporary)
+        os.replace(temporary, path)
+
+    def resume(self, path: str) -> None:
+        """Continue from a checkpoint written by `save`: weights, optimiser, schedule, epoch and log."""
+        state = torch.load(path, map_location=self.device, weights_only=True)
+        self.model.load_state_dict(state['net'])
+        self.optimizer.load_state_dict(state['optimizer'])
+        self.scheduler.load_state_dict(state['lr_scheduler'])
+        self.epoch = int(state['epoch'])
+        self.history = list(state.get('history', []))
+
+    def _write_logs(self) -> None:
+        out = self.settings.output_dir
+        with open(os.path.join(out, 'train_log.csv'), 'w', newline='') as handle:
+            writer = csv.DictWriter(handle, fieldnames=LOG_FIELDS)
+            writer.writeheader()
+            writer.writerows({k: row[k] for k in LOG_FIELDS} for row in self.history)
+        epochs = sorted({int(r['epoch']) for r in self.history})
+        summary = {'epochs_done': self.epoch, 'model': asdict(self.model_config),
+                   'per_epoch_loss': {e: sum(r['loss'] for r in self.history if r['epoch'] == e)
+                                      / max(1, sum(1 for r in self.history if r['epoch'] == e))
+                                      for e in epochs}}
+        with open(os.path.join(out, 'train_summary.json'), 'w') as handle:
+            json.dump(summary, handle, indent=2)
+        plot_losses(self.history, os.path.join(out, 'loss.png'))
+
+
+def load_backbone_weights(model: SiamTPN, path: str) -> None:
+    """Load ImageNet ShuffleNetV2 weights (torchvision layout) into the backbone; conv5/fc are dropped."""
+    state, _ = load_state_dict(path) if path.endswith('.tar') else (torch.load(path, weights_only=True), {})
+    body = model.backbone.body.state_dict()
+    usable = {k: v for k, v in state.items() if k in body and tuple(v.shape) == tuple(body[k].shape)}
+    if not usable:
+        raise ValueError(f'{path}: no ShuffleNetV2 backbone weights matching this model')
+    model.backbone.body.load_state_dict(usable, strict=False)
+
+
+def export_model(checkpoint: str, path: str) -> None:
+    """Write a training checkpoint's weights as a deployable siamtpn_ros checkpoint."""
+    state = torch.load(checkpoint, map_location='cpu', weights_only=True)
+    save_checkpoint(path, state['net'], state['siamtpn_config'], epoch=state['epoch'])
+
+
+def plot_losses(history: Sequence[Dict[str, float]], path: str) -> None:
+    """Loss terms against training pairs seen."""
+    if not history:
+        return
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    seen, total = [], 0
+    last_epoch_pairs: Dict[int, int] = {}
+    for row in history:
+        base = sum(v for e, v in last_epoch_pairs.items() if e < row['epoch'])
+        last_epoch_pairs[int(row['epoch'])] = int(row['pairs'])
+        total = base + int(row['pairs'])
+        seen.append(total)
+    figure, axis = plt.subplots(figsize=(8, 4.5))
+    for key in ('loss', 'cls', 'giou', 'l1'):
+        axis.plot(seen, [r[key] for r in history], label=key)
+    axis.set_xlabel('training pairs')
+    axis.set_ylabel('loss')
+    axis.set_yscale('log')
+    axis.grid(True, alpha=0.3)
+    axis.legend()
+    figure.tight_layout()
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
