@@ -25,8 +25,14 @@ class ImageConversionError(ValueError):
     """A message cannot be turned into an image; the message says why."""
 
 
-def image_to_rgb(height: int, width: int, encoding: str, step: int, data) -> np.ndarray:
-    """Raw image fields to an HxWx3 uint8 RGB array (a view when the input is rgb8 and unpadded)."""
+def image_to_rgb(height: int, width: int, encoding: str, step: int, data,
+                 is_bigendian: bool = False) -> np.ndarray:
+    """Raw image fields to an HxWx3 uint8 RGB array (a view when the input is rgb8 and unpadded).
+
+    Every supported encoding has 8-bit channels, so `is_bigendian` (byte order within a channel)
+    cannot change their meaning; wider encodings are refused as unsupported.
+    """
+    del is_bigendian  # see the docstring: no supported encoding has multi-byte channels
     enc = encoding.lower()
     if enc not in _RAW_ENCODINGS:
         raise ImageConversionError(
@@ -35,6 +41,8 @@ def image_to_rgb(height: int, width: int, encoding: str, step: int, data) -> np.
         raise ImageConversionError(f'image has zero size ({width}x{height})')
     channels, conversion = _RAW_ENCODINGS[enc]
     row_bytes = width * channels
+    if channels == 2 and width % 2:
+        raise ImageConversionError(f'{encoding} needs an even width (got {width})')
     if step < row_bytes:
         raise ImageConversionError(f'step {step} is smaller than width*channels = {row_bytes}')
     buffer = np.frombuffer(data, dtype=np.uint8)

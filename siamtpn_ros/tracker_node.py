@@ -277,9 +277,7 @@ class TrackerNode(Node):
     def _to_rgb(msg) -> np.ndarray:
         if isinstance(msg, CompressedImage):
             return compressed_to_rgb(msg.format, msg.data)
-        if msg.is_bigendian and msg.encoding.lower() not in ('rgb8', 'bgr8', 'mono8', 'rgba8', 'bgra8'):
-            raise ImageConversionError(f'big-endian {msg.encoding} is not supported')
-        return image_to_rgb(msg.height, msg.width, msg.encoding, msg.step, msg.data)
+        return image_to_rgb(msg.height, msg.width, msg.encoding, msg.step, msg.data, msg.is_bigendian)
 
     def _frame_hw(self, msg) -> tuple:
         if isinstance(msg, CompressedImage):

@@ -16,7 +16,7 @@ FRAMES, BOXES = moving_square_sequence(8)
 
 
 @pytest.mark.parametrize('encoding, pad', [('bgr8', 0), ('rgb8', 0), ('mono8', 0), ('rgba8', 0),
-                                           ('bgra8', 0), ('bgr8', 7)])
+                                           ('bgra8', 0), ('bgr8', 7), ('yuv422', 4), ('yuyv', 0)])
 def test_raw_encodings_give_core_boxes_bit_identical(ros_env, project_checkpoint, shared_node, encoding, pad):
     node = shared_node
     frames = [as_rgb_seen_by_node(f, encoding) for f in FRAMES]

@@ -11,12 +11,32 @@ from ros_harness import Client, start_node, stop_node
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
+def packed_yuv422(rgb: np.ndarray, order: str) -> np.ndarray:
+    """RGB (even width) to packed 4:2:2 bytes, HxWx2: `order` 'uyvy' (ROS yuv422) or 'yuyv'."""
+    # BT.601 video range, what OpenCV's (and cameras') packed 4:2:2 decoders expect.
+    matrix = np.array([[65.481, 128.553, 24.966], [-37.797, -74.203, 112.0], [112.0, -93.786, -18.214]])
+    yuv = (rgb.astype(np.float32) @ matrix.T.astype(np.float32)) / 255.0 + np.float32([16, 128, 128])
+    y = yuv[..., 0]
+    u = (yuv[:, 0::2, 1] + yuv[:, 1::2, 1]) / 2
+    v = (yuv[:, 0::2, 2] + yuv[:, 1::2, 2]) / 2
+    height, width = y.shape
+    out = np.empty((height, width * 2), np.float32)
+    first, second = (1, 3) if order == 'uyvy' else (0, 2)
+    chroma_u, chroma_v = (0, 2) if order == 'uyvy' else (1, 3)
+    out[:, first::4], out[:, second::4] = y[:, 0::2], y[:, 1::2]
+    out[:, chroma_u::4], out[:, chroma_v::4] = u, v
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8).reshape(height, width, 2)
+
+
 def encode(rgb: np.ndarray, encoding: str, pad: int = 0) -> Image:
     """Build an Image message of the RGB frame in `encoding`, rows padded by `pad` bytes."""
     conversions = {'rgb8': None, 'bgr8': cv2.COLOR_RGB2BGR, 'rgba8': cv2.COLOR_RGB2RGBA,
                    'bgra8': cv2.COLOR_RGB2BGRA, 'mono8': cv2.COLOR_RGB2GRAY}
-    code = conversions[encoding]
-    pixels = rgb if code is None else cv2.cvtColor(rgb, code)
+    if encoding in ('yuv422', 'yuyv'):
+        pixels = packed_yuv422(rgb, 'uyvy' if encoding == 'yuv422' else 'yuyv')
+    else:
+        code = conversions[encoding]
+        pixels = rgb if code is None else cv2.cvtColor(rgb, code)
     height, width = pixels.shape[:2]
     rows = pixels.reshape(height, -1)
     padded = np.zeros((height, rows.shape[1] + pad), np.uint8)
@@ -25,8 +45,13 @@ def encode(rgb: np.ndarray, encoding: str, pad: int = 0) -> Image:
 
 
 def as_rgb_seen_by_node(rgb: np.ndarray, encoding: str) -> np.ndarray:
+    """Return the RGB content a frame keeps after encoding (grey for mono8, 4:2:2 chroma for YUV)."""
     if encoding == 'mono8':
         return cv2.cvtColor(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), cv2.COLOR_GRAY2RGB)
+    if encoding == 'yuv422':
+        return cv2.cvtColor(packed_yuv422(rgb, 'uyvy'), cv2.COLOR_YUV2RGB_UYVY)
+    if encoding == 'yuyv':
+        return cv2.cvtColor(packed_yuv422(rgb, 'yuyv'), cv2.COLOR_YUV2RGB_YUYV)
     return rgb
 
 

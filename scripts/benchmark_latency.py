@@ -1,0 +1,182 @@
+"""tracker_node end-to-end latency against the bare tracker, at several input rates.
+
+Publishes 1280x720 bgr8 frames (uav_boat1 from ../shared when present, else procedural frames) at each
+rate to a running tracker_node (threads=1), and measures the time from publishing a frame to receiving
+its detection. In the same run it times `Tracker.track()` alone on the same frames; the ratio of the
+two p50s is the node's overhead. Prints a table; nothing here is a pass/fail test.
+
+    .venv/bin/python scripts/benchmark_latency.py [--rates 10 30 60] [--seconds 20] [--weights CKPT]
+"""
+import argparse
+import os
+import pathlib
+import statistics
+import sys
+import tempfile
+import time
+from typing import Dict, List
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Image
+from vision_msgs.msg import Detection2D
+
+from siamtpn_core import Tracker
+from siamtpn_core.checkpoint import save_random_checkpoint
+from siamtpn_core.sequences import list_frames, read_groundtruth, read_rgb
+from siamtpn_core.synthetic import ProceduralSequence
+from siamtpn_ros.launching import isolated_ros_environment, start_node, stop_node
+
+SHARED_SEQUENCE = pathlib.Path(__file__).resolve().parents[2] / 'shared' / 'data' / 'sequences' / 'uav_boat1'
+
+
+def load_frames(count: int):
+    """RGB frames and the first box: the real 1280x720 sequence if available, else procedural."""
+    if SHARED_SEQUENCE.is_dir():
+        paths = list_frames(str(SHARED_SEQUENCE / 'img'))[:count]
+        boxes = read_groundtruth(str(SHARED_SEQUENCE / 'groundtruth.txt'))
+        return [read_rgb(p) for p in paths], tuple(boxes[0]), 'uav_boat1 (1280x720)'
+    sequence = ProceduralSequence(seed=11, length=count, size=(720, 1280))
+    frames = [sequence.frame(i) for i in range(count)]
+    return [f.image for f in frames], tuple(frames[0].box_xywh), 'procedural (1280x720)'
+
+
+def percentile(values: List[float], q: float) -> float:
+    return float(np.percentile(np.asarray(values), q)) if values else float('nan')
+
+
+def bare_track_times(weights: str, frames, box) -> List[float]:
+    tracker = Tracker.from_checkpoint(weights, threads=1, score_threshold=0.0)
+    tracker.init(frames[0], box)
+    times = []
+    for frame in frames[1:]:
+        start = time.perf_counter()
+        tracker.track(frame)
+        times.append((time.perf_counter() - start) * 1e3)
+    return times
+
+
+class Driver:
+    """Publishes frames at a rate and records when each frame's detection arrives."""
+
+    def __init__(self) -> None:
+        rclpy.init()
+        self.node = rclpy.create_node('latency_benchmark')
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.sent: Dict[int, float] = {}
+        self.latency: List[float] = []
+        self.timings: List[dict] = []
+        self.node.create_subscription(Detection2D, '/tracker_node/detection', self._on_detection, reliable)
+        self.node.create_subscription(DiagnosticArray, '/tracker_node/timing', self._on_timing, reliable)
+        self.publisher = self.node.create_publisher(Image, '/bench/image', reliable)
+
+    def _on_detection(self, msg: Detection2D) -> None:
+        key = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if key in self.sent:
+            self.latency.append((time.perf_counter() - self.sent.pop(key)) * 1e3)
+
+    def _on_timing(self, msg: DiagnosticArray) -> None:
+        self.timings.append({kv.key: kv.value for kv in msg.status[0].values})
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            rclpy.spin_once(self.node, timeout_sec=max(0.0, end - time.monotonic()))
+
+    def publish(self, bgr_bytes: bytes, height: int, width: int) -> None:
+        msg = Image(height=height, width=width, encoding='bgr8', step=width * 3, data=bgr_bytes)
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        self.sent[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = time.perf_counter()
+        self.publisher.publish(msg)
+
+    def set_target(self, box) -> str:
+        client = self.node.create_client(SetParameters, '/tracker_node/set_parameters')
+        while not client.service_is_ready():
+            self.spin(0.1)
+        value = Parameter('target_box', value=[float(v) for v in box]).get_parameter_value()
+        request = SetParameters.Request(parameters=[ParameterMsg(name='target_box', value=value)])
+        future = client.call_async(request)
+        rclpy.spin_until_future_complete(self.node, future, timeout_sec=10)
+        result = future.result().results[0]
+        return '' if result.successful else result.reason
+
+    def run_rate(self, encoded, height: int, width: int, box, rate: float, seconds: float) -> dict:
+        self.timings = []
+        while not self.timings:  # until the node has a frame (it answers every frame with timing)
+            self.publish(encoded[0], height, width)
+            self.spin(0.5)
+        refused = self.set_target(box)
+        if refused:
+            raise RuntimeError(f'target refused: {refused}')
+        self.spin(0.5)
+        self.sent.clear()
+        self.latency, self.timings = [], []
+        period, count = 1.0 / rate, int(seconds * rate)
+        start = time.monotonic()
+        for index in range(count):
+            self.publish(encoded[1 + index % (len(encoded) - 1)], height, width)
+            self.spin(max(0.0, start + (index + 1) * period - time.monotonic()))
+        self.spin(1.0)
+        tracked = [t for t in self.timings if t['state'] != 'IDLE']
+        dropped = int(tracked[-1]['dropped_frames']) - int(tracked[0]['dropped_frames']) if tracked else 0
+        return {'rate': rate, 'published': count, 'processed': len(tracked), 'dropped': dropped,
+                'latency': list(self.latency), 'step': [float(t['total_ms']) for t in tracked]}
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        rclpy.shutdown()
+
+
+def main() -> int:
+    """Run the benchmark and print its table."""
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--rates', type=float, nargs='+', default=[10.0, 30.0, 60.0])
+    parser.add_argument('--seconds', type=float, default=20.0, help='stream length per rate')
+    parser.add_argument('--weights', help='checkpoint (default: seeded random weights of the official size)')
+    parser.add_argument('--frames', type=int, default=60, help='distinct frames cycled through')
+    args = parser.parse_args()
+    env = isolated_ros_environment()
+    frames, box, source = load_frames(args.frames)
+    height, width = frames[0].shape[:2]
+    encoded = [np.ascontiguousarray(f[..., ::-1]).tobytes() for f in frames]
+    with tempfile.TemporaryDirectory() as tmp:
+        weights = args.weights or os.path.join(tmp, 'random.pt')
+        if not args.weights:
+            save_random_checkpoint(weights, seed=0)
+        print(f'frames: {source}; weights: {args.weights or "seeded random (official size)"}', flush=True)
+        bare = bare_track_times(weights, frames, box)
+        node = start_node('tracker_node', {'weights': weights, 'threads': 1, 'score_threshold': 0.0,
+                                           'image_reliability': 'reliable', 'max_frame_age_ms': 0.0},
+                          remaps=['image:=/bench/image'], env=env, log_path=os.path.join(tmp, 'node.log'))
+        driver = Driver()
+        try:
+            results = [driver.run_rate(encoded, height, width, box, rate, args.seconds)
+                       for rate in args.rates]
+        finally:
+            driver.close()
+            stop_node(node)
+    print_table(bare, results)
+    return 0
+
+
+def print_table(bare: List[float], results: List[dict]) -> None:
+    bare_p50 = statistics.median(bare)
+    print(f'\nbare Tracker.track(), 1 thread: p50 {bare_p50:.1f} ms, p95 {percentile(bare, 95):.1f} ms '
+          f'({1000 / bare_p50:.1f} FPS)')
+    print(f'{"rate Hz":>8} {"published":>9} {"processed":>9} {"dropped":>7} {"node step p50":>13} '
+          f'{"latency p50":>11} {"latency p95":>11} {"overhead p50":>12}')
+    for r in results:
+        p50 = percentile(r['latency'], 50)
+        print(f'{r["rate"]:8.0f} {r["published"]:9d} {r["processed"]:9d} {r["dropped"]:7d} '
+              f'{percentile(r["step"], 50):11.1f} ms {p50:8.1f} ms {percentile(r["latency"], 95):8.1f} ms '
+              f'{100 * (p50 / bare_p50 - 1):+11.1f}%')
+
+
+if __name__ == '__main__':
+    sys.exit(main())

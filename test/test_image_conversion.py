@@ -1,0 +1,65 @@
+"""Image message fields to RGB without cv_bridge: every encoding, padding, byte order, bad input."""
+import cv2
+import numpy as np
+import pytest
+
+from siamtpn_ros.image_conversion import compressed_to_rgb, image_to_rgb, ImageConversionError
+from tracker_harness import encode
+
+RGB = np.random.default_rng(4).integers(0, 256, (24, 32, 3), dtype=np.uint8)
+RGB = cv2.GaussianBlur(RGB, (5, 5), 0)  # smooth content, so 4:2:2 chroma subsampling loses little
+
+
+def _convert(msg) -> np.ndarray:
+    return image_to_rgb(msg.height, msg.width, msg.encoding, msg.step, bytes(msg.data), msg.is_bigendian)
+
+
+@pytest.mark.parametrize('encoding', ['rgb8', 'bgr8', 'rgba8', 'bgra8'])
+@pytest.mark.parametrize('pad', [0, 5])
+def test_colour_encodings_return_the_same_rgb(encoding, pad) -> None:
+    np.testing.assert_array_equal(_convert(encode(RGB, encoding, pad)), RGB)
+
+
+def test_unpadded_rgb8_is_a_view_not_a_copy() -> None:
+    data = RGB.tobytes()
+    out = image_to_rgb(24, 32, 'rgb8', 96, data)
+    assert not out.flags.owndata and np.shares_memory(out, np.frombuffer(data, np.uint8))
+
+
+@pytest.mark.parametrize('encoding', ['yuv422', 'yuyv'])
+def test_packed_yuv_decodes_close_to_the_original(encoding) -> None:
+    out = _convert(encode(RGB, encoding, 4))
+    assert out.shape == RGB.shape
+    assert np.abs(out.astype(int) - RGB).mean() < 6
+
+
+def test_big_endian_flag_does_not_change_8_bit_encodings() -> None:
+    msg = encode(RGB, 'bgr8')
+    msg.is_bigendian = 1
+    np.testing.assert_array_equal(_convert(msg), RGB)
+
+
+@pytest.mark.parametrize('change, message', [
+    (dict(encoding='16UC1'), "unsupported encoding '16UC1'"),
+    (dict(width=0), 'zero size'),
+    (dict(step=10), 'step 10 is smaller'),
+    (dict(data=b'\0' * 100), 'data has 100 bytes'),
+])
+def test_malformed_fields_are_refused_with_a_reason(change, message) -> None:
+    msg = encode(RGB, 'rgb8')
+    for key, value in change.items():
+        setattr(msg, key, value)
+    with pytest.raises(ImageConversionError, match=message):
+        _convert(msg)
+
+
+def test_odd_width_yuv_is_refused() -> None:
+    with pytest.raises(ImageConversionError, match='even width'):
+        image_to_rgb(2, 3, 'yuv422', 6, b'\0' * 12)
+
+
+def test_compressed_png_and_garbage() -> None:
+    ok, png = cv2.imencode('.png', cv2.cvtColor(RGB, cv2.COLOR_RGB2BGR))
+    np.testing.assert_array_equal(compressed_to_rgb('png', png.tobytes()), RGB)
+    with pytest.raises(ImageConversionError, match='cannot decode'):
+        compressed_to_rgb('jpeg', b'not an image')
