@@ -27,6 +27,7 @@ setup(
         'console_scripts': [
             'tracker_node = siamtpn_ros.tracker_node:main',
             'ptz_controller_node = siamtpn_ros.ptz_controller_node:main',
+            'ptz_sim_node = siamtpn_ros.ptz_sim_node:main',
             'track_sequence = siamtpn_core.cli.track_sequence:main',
             'train = siamtpn_core.cli.train:main',
         ],

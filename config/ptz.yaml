@@ -11,7 +11,7 @@ ptz_controller_node:
     zoom_joint: zoom_joint
     pan_sign: 1.0
     tilt_sign: 1.0
-    kp: 2.0
+    kp: 4.0
     ki: 0.1
     kd: 0.05
     integral_limit: 0.5       # rad*s
@@ -24,3 +24,5 @@ ptz_controller_node:
     zoom_max_rate: 0.5        # 1/s
     zoom_centre_gate: 0.1     # zoom in only while the target is within this fraction of the centre
     zoom_edge_margin: 0.1     # zoom out when the box comes this close (fraction) to the frame edge
+    compensate_latency: true  # subtract the rotation commanded since the detection's image was taken
+    feedforward: 0.9          # share of the estimated target angular rate fed forward (0 = pure PID)

@@ -30,15 +30,19 @@ def _colour(rng: np.random.Generator) -> Tuple[int, int, int]:
     return tuple(int(c) for c in rng.integers(0, 256, 3))
 
 
-def random_texture(rng: np.random.Generator, height: int, width: int, shapes: int = 24) -> np.ndarray:
-    """Make an RGB uint8 texture: coloured noise with scattered rectangles, discs and lines."""
+def random_texture(rng: np.random.Generator, height: int, width: int, shapes: int = 24,
+                   shape_scale: int = 0) -> np.ndarray:
+    """Make an RGB uint8 texture: coloured noise with scattered rectangles, discs and lines.
+
+    Shapes are up to `shape_scale` pixels (default: an eighth of the larger side).
+    """
     palette = rng.integers(0, 256, (3, 3)).astype(np.float32)
     ramp = np.linspace(0.0, 2.0, 256, dtype=np.float32)[:, None]
     lut = np.where(ramp < 1.0, palette[0] + (palette[1] - palette[0]) * ramp,
                    palette[1] + (palette[2] - palette[1]) * (ramp - 1.0)).astype(np.uint8)
     levels = (noise_field(rng, height, width) * 255).astype(np.uint8)
     image = np.ascontiguousarray(lut[levels])
-    scale = max(height, width)
+    scale = shape_scale * 8 if shape_scale else max(height, width)
     for _ in range(shapes):
         kind = rng.integers(0, 3)
         x, y = int(rng.integers(0, width)), int(rng.integers(0, height))

@@ -1,7 +1,8 @@
 """The PTZ control law, free of ROS: angular error to pan/tilt rates, box size to zoom rate."""
 import math
 from dataclasses import dataclass
-from typing import Optional, Tuple
+from collections import deque
+from typing import Deque, Optional, Tuple
 
 
 @dataclass(frozen=True)
@@ -37,8 +38,12 @@ class AxisController:
         self.previous_error: Optional[float] = None
         self.output = 0.0
 
-    def update(self, error: float, dt: float) -> float:
-        """Rate command for an angular error (rad) measured `dt` seconds after the previous one."""
+    def update(self, error: float, dt: float, feedforward: float = 0.0) -> float:
+        """Rate command for an angular error (rad) measured `dt` seconds after the previous one.
+
+        `feedforward` (rad/s) is added before the limits: the target's own angular rate, so the
+        PID only has to correct the residual.
+        """
         g = self.gains
         inside_deadband = abs(error) < g.deadband
         effective = 0.0 if inside_deadband else error
@@ -48,17 +53,43 @@ class AxisController:
         self.previous_error = error
         candidate = self.integral + effective * dt
         candidate = max(-g.integral_limit, min(g.integral_limit, candidate))
-        unclamped = g.kp * effective + g.ki * candidate + g.kd * derivative
+        unclamped = g.kp * effective + g.ki * candidate + g.kd * derivative + feedforward
         saturated = abs(unclamped) > g.max_rate and math.copysign(1, unclamped) == math.copysign(1, effective)
         if not saturated:  # anti-windup: stop integrating while the output is saturated the same way
             self.integral = candidate
         command = g.kp * effective + g.ki * self.integral + g.kd * derivative
-        if inside_deadband:
-            command = 0.0
+        command = feedforward if inside_deadband else command + feedforward
         command = max(-g.max_rate, min(g.max_rate, command))
         step = g.max_accel * dt
         self.output = max(self.output - step, min(self.output + step, command))
         return self.output
+
+
+class TargetRateEstimator:
+    """Low-pass estimate of the target's angular rate from successive (time, world angle) samples."""
+
+    def __init__(self, smoothing: float = 0.5, max_gap_s: float = 0.5) -> None:
+        self.smoothing = smoothing
+        self.max_gap_s = max_gap_s
+        self.reset()
+
+    def reset(self) -> None:
+        self.rate = 0.0
+        self._last: Optional[Tuple[float, float]] = None
+
+    def update(self, time_s: float, angle: float) -> float:
+        """Add a sample (image time, target angle in a fixed frame); returns the filtered rate."""
+        if self._last is not None:
+            gap = time_s - self._last[0]
+            if gap <= 0:
+                return self.rate  # the same image again: nothing new
+            if gap <= self.max_gap_s:
+                raw = (angle - self._last[1]) / gap
+                self.rate += (1.0 - self.smoothing) * (raw - self.rate)
+            else:
+                self.rate = 0.0
+        self._last = (time_s, angle)
+        return self.rate
 
 
 @dataclass(frozen=True)
@@ -86,8 +117,11 @@ class ZoomGains:
 
 
 def zoom_rate(box_xywh: Tuple[float, float, float, float], width: int, height: int,
-              gains: ZoomGains) -> float:
-    """Zoom rate (1/s, positive zooms in) from the box's size and position in the frame."""
+              gains: ZoomGains, band: Optional[float] = None) -> float:
+    """Zoom rate (1/s, positive zooms in) from the box's size and position in the frame.
+
+    `band` overrides the gains' band (the controller narrows it while zooming, for hysteresis).
+    """
     x, y, w, h = box_xywh
     margin_x, margin_y = gains.edge_margin * width, gains.edge_margin * height
     near_edge = x < margin_x or y < margin_y or x + w > width - margin_x or y + h > height - margin_y
@@ -96,11 +130,33 @@ def zoom_rate(box_xywh: Tuple[float, float, float, float], width: int, height: i
         return -gains.max_rate
     offset = max(abs(x + w / 2 - width / 2) / width, abs(y + h / 2 - height / 2) / height)
     error = gains.target_fraction - fraction
-    if abs(error) <= gains.band:
+    if abs(error) <= (gains.band if band is None else band):
         return 0.0
     if error > 0 and offset > gains.centre_gate:
         return 0.0  # zoom in only while the target is near the centre
     return max(-gains.max_rate, min(gains.max_rate, gains.gain * error / gains.target_fraction))
+
+
+class ZoomController:
+    """`zoom_rate` with hysteresis.
+
+    Zooming starts outside the band and goes on to half of it, so the zoom does not chatter on the
+    band's edge while the target's size wobbles.
+    """
+
+    def __init__(self, gains: ZoomGains) -> None:
+        self.gains = gains
+        self.engaged = False
+
+    def reset(self) -> None:
+        self.engaged = False
+
+    def update(self, box_xywh: Tuple[float, float, float, float], width: int, height: int) -> float:
+        """Zoom rate for this frame's box."""
+        band = self.gains.band / 2 if self.engaged else self.gains.band
+        rate = zoom_rate(box_xywh, width, height, self.gains, band)
+        self.engaged = rate != 0.0
+        return rate
 
 
 def angular_errors(u: float, v: float, fx: float, fy: float, cx: float, cy: float) -> Tuple[float, float]:
@@ -112,3 +168,37 @@ def intrinsics_from_fov(hfov_deg: float, width: int, height: int) -> Tuple[float
     """fx, fy, cx, cy of a pinhole camera with square pixels and the given horizontal field of view."""
     fx = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
     return fx, fx, width / 2.0, height / 2.0
+
+
+class CommandHistory:
+    """Recent rate commands, to know how far the head has turned since an image was taken.
+
+    A detection describes the target where it was when its image was exposed; the head has been
+    turning since. Subtracting the rotation commanded since then (`turned_since`) from the measured
+    error gives the error now, so a late detection is neither over- nor under-corrected.
+    """
+
+    def __init__(self, horizon_s: float = 2.0) -> None:
+        self.horizon_s = horizon_s
+        self._entries: Deque[Tuple[float, float, float]] = deque()  # (time, pan rate, tilt rate)
+
+    def clear(self) -> None:
+        self._entries.clear()
+
+    def record(self, time_s: float, pan_rate: float, tilt_rate: float) -> None:
+        """Rates (controller outputs, rad/s) in force from `time_s` until the next record."""
+        self._entries.append((time_s, pan_rate, tilt_rate))
+        while self._entries and self._entries[0][0] < time_s - self.horizon_s:
+            self._entries.popleft()
+
+    def turned_since(self, start_s: float, now_s: float) -> Tuple[float, float]:
+        """Pan and tilt angles (rad) commanded between `start_s` and `now_s`."""
+        pan = tilt = 0.0
+        entries = list(self._entries)
+        for index, (t, pan_rate, tilt_rate) in enumerate(entries):
+            end = entries[index + 1][0] if index + 1 < len(entries) else now_s
+            overlap = min(end, now_s) - max(t, start_s)
+            if overlap > 0:
+                pan += pan_rate * overlap
+                tilt += tilt_rate * overlap
+        return pan, tilt

@@ -10,16 +10,17 @@ from sensor_msgs.msg import CameraInfo, JointState
 from vision_msgs.msg import Detection2D
 
 from .node_runner import run_node
-from .ptz_control import angular_errors, AxisController, AxisGains, intrinsics_from_fov, zoom_rate, ZoomGains
+from .ptz_control import (angular_errors, AxisController, AxisGains, CommandHistory, intrinsics_from_fov,
+                          TargetRateEstimator, ZoomController, ZoomGains)
 
 DEFAULTS = {
     'rate_hz': 30.0, 'timeout_s': 0.5, 'hfov_deg': 60.0, 'image_width': 1280, 'image_height': 720,
     'pan_joint': 'pan_joint', 'tilt_joint': 'tilt_joint', 'zoom_joint': 'zoom_joint',
     'pan_sign': 1.0, 'tilt_sign': 1.0,
-    'kp': 2.0, 'ki': 0.1, 'kd': 0.05, 'integral_limit': 0.5, 'deadband_rad': 0.005,
+    'kp': 4.0, 'ki': 0.1, 'kd': 0.05, 'integral_limit': 0.5, 'deadband_rad': 0.005,
     'max_rate': 1.5, 'max_accel': 4.0,
     'zoom_target_fraction': 0.25, 'zoom_band': 0.08, 'zoom_gain': 1.0, 'zoom_max_rate': 0.5,
-    'zoom_centre_gate': 0.1, 'zoom_edge_margin': 0.1,
+    'zoom_centre_gate': 0.1, 'zoom_edge_margin': 0.1, 'compensate_latency': True, 'feedforward': 0.9,
 }
 
 
@@ -44,6 +45,8 @@ def problems(values: dict) -> List[str]:
         out.append('hfov_deg must be in (0, 180) and image_width/height > 0')
     if values['pan_sign'] not in (-1.0, 1.0) or values['tilt_sign'] not in (-1.0, 1.0):
         out.append('pan_sign and tilt_sign must be 1.0 or -1.0')
+    if not 0.0 <= values['feedforward'] <= 1.5:
+        out.append('feedforward must be in [0, 1.5]')
     return out
 
 
@@ -61,6 +64,11 @@ class PtzControllerNode(Node):
             raise ValueError('invalid parameters: ' + '; '.join(reasons))
         axis, self.zoom_gains = gains_from(self.values)
         self.pan, self.tilt = AxisController(axis), AxisController(axis)
+        self.history = CommandHistory()
+        self.zoom = ZoomController(self.zoom_gains)
+        self.rate_estimators = (TargetRateEstimator(), TargetRateEstimator())
+        self.commanded = [0.0, 0.0]  # head angles commanded so far, a fixed frame for target rates
+        self.fresh_detection = False
         self.camera: Optional[CameraInfo] = None
         self.detection: Optional[Detection2D] = None
         self.detection_time = 0.0
@@ -88,6 +96,7 @@ class PtzControllerNode(Node):
         self.values = values
         axis, self.zoom_gains = gains_from(values)
         self.pan.gains = self.tilt.gains = axis
+        self.zoom.gains = self.zoom_gains
         return SetParametersResult(successful=True)
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
@@ -97,6 +106,7 @@ class PtzControllerNode(Node):
     def _on_detection(self, msg: Detection2D) -> None:
         self.detection = msg
         self.detection_time = time.monotonic()
+        self.fresh_detection = True
 
     def _intrinsics(self) -> tuple:
         if self.camera is not None:
@@ -112,26 +122,61 @@ class PtzControllerNode(Node):
         now = self.get_clock().now().nanoseconds
         return max(0.0, (now - stamp.sec * 1_000_000_000 - stamp.nanosec) / 1e9)
 
+    def _errors_now(self, u: float, v: float, now: float) -> tuple:
+        """Angular errors of the detection, less the rotation commanded since its image was taken."""
+        fx, fy, cx, cy, _, _ = self._intrinsics()
+        pan_error, tilt_error = angular_errors(u, v, fx, fy, cx, cy)
+        if self.values['compensate_latency']:
+            turned_pan, turned_tilt = self.history.turned_since(now - self._detection_age(), now)
+            pan_error, tilt_error = pan_error - turned_pan, tilt_error - turned_tilt
+        return pan_error, tilt_error
+
+    def _feedforward(self, errors: tuple) -> tuple:
+        """Return the target's own angular rates (filtered) times `feedforward`; updated per new detection."""
+        if self.fresh_detection:
+            self.fresh_detection = False
+            stamp = self.detection.header.stamp
+            seen = stamp.sec + stamp.nanosec * 1e-9 if (stamp.sec or stamp.nanosec) else self.detection_time
+            for estimator, commanded, error in zip(self.rate_estimators, self.commanded, errors):
+                estimator.update(seen, commanded + error)
+        gain = self.values['feedforward']
+        return tuple(gain * e.rate for e in self.rate_estimators)
+
+    def _stop(self) -> None:
+        """One zero command, then silence until the next detection."""
+        if self.active:
+            self._publish(0.0, 0.0, 0.0)
+            self.pan.reset()
+            self.tilt.reset()
+            self.history.clear()
+            self.zoom.reset()
+            for estimator in self.rate_estimators:
+                estimator.reset()
+            self.active = False
+        self.last_update = None
+
     def _step(self) -> None:
         now = time.monotonic()
         if self.detection is None or self._detection_age() > self.values['timeout_s']:
-            if self.active:  # one zero command, then silence until the next detection
-                self._publish(0.0, 0.0, 0.0)
-                self.pan.reset()
-                self.tilt.reset()
-                self.active = False
+            self._stop()
             return
         dt = 1.0 / self.values['rate_hz'] if self.last_update is None else now - self.last_update
         self.last_update = now
-        fx, fy, cx, cy, width, height = self._intrinsics()
+        # Advance the commanded head angles with the outputs in force since the last tick.
+        self.commanded = [self.commanded[0] + self.pan.output * dt, self.commanded[1] + self.tilt.output * dt]
+        _, _, _, _, width, height = self._intrinsics()
         bbox = self.detection.bbox
         u, v = bbox.center.position.x, bbox.center.position.y
-        pan_error, tilt_error = angular_errors(u, v, fx, fy, cx, cy)
+        errors = self._errors_now(u, v, now)
+        pan_ff, tilt_ff = self._feedforward(errors)
+        pan_output = self.pan.update(errors[0], dt, pan_ff)
+        tilt_output = self.tilt.update(errors[1], dt, tilt_ff)
+        self.history.record(now, pan_output, tilt_output)
         # REP 103: positive pan turns left, so a target right of centre needs a negative pan rate.
-        pan_rate = -self.values['pan_sign'] * self.pan.update(pan_error, dt)
-        tilt_rate = self.values['tilt_sign'] * self.tilt.update(tilt_error, dt)
+        pan_rate = -self.values['pan_sign'] * pan_output
+        tilt_rate = self.values['tilt_sign'] * tilt_output
         box = (u - bbox.size_x / 2, v - bbox.size_y / 2, bbox.size_x, bbox.size_y)
-        self._publish(pan_rate, tilt_rate, zoom_rate(box, width, height, self.zoom_gains))
+        self._publish(pan_rate, tilt_rate, self.zoom.update(box, width, height))
         self.active = True
 
     def _publish(self, pan: float, tilt: float, zoom: float) -> None:

@@ -7,8 +7,9 @@ from sensor_msgs.msg import JointState
 from vision_msgs.msg import Detection2D
 
 from ros_harness import Client, start_node, stop_node
-from siamtpn_ros.ptz_control import (angular_errors, AxisController, AxisGains, intrinsics_from_fov,
-                                     zoom_rate, ZoomGains)
+from siamtpn_ros.ptz_control import (angular_errors, AxisController, AxisGains, CommandHistory,
+                                     intrinsics_from_fov, TargetRateEstimator, ZoomController, zoom_rate,
+                                     ZoomGains)
 
 DT = 1 / 30
 
@@ -58,6 +59,42 @@ def test_zoom_band_centre_gate_and_edge() -> None:
     assert zoom_rate((540, 270, 200, 180), 1280, 720, gains) == 0.0     # within band
     assert zoom_rate((400, 150, 480, 420), 1280, 720, gains) < 0        # too big: zoom out
     assert zoom_rate((10, 320, 64, 72), 1280, 720, gains) == -gains.max_rate  # near the edge
+
+
+def test_zoom_hysteresis_zooms_on_to_half_the_band() -> None:
+    gains = ZoomGains(target_fraction=0.25, band=0.08, centre_gate=0.1, edge_margin=0.1)
+    zoom = ZoomController(gains)
+    box = lambda fraction: (640 - 640 * fraction, 360 - 360 * fraction, 1280 * fraction, 720 * fraction)  # noqa
+    assert zoom.update(box(0.18), 1280, 720) == 0.0      # inside the band: idle
+    assert zoom.update(box(0.15), 1280, 720) > 0         # below it: zoom in ...
+    assert zoom.update(box(0.18), 1280, 720) > 0         # ... and keep on inside the outer band
+    assert zoom.update(box(0.22), 1280, 720) == 0.0      # within half the band: stop
+    assert zoom.update(box(0.18), 1280, 720) == 0.0
+
+
+def test_command_history_integrates_commanded_rotation() -> None:
+    history = CommandHistory()
+    history.record(10.0, 0.5, -0.2)
+    history.record(10.2, 1.0, 0.0)
+    pan, tilt = history.turned_since(10.1, 10.4)  # 0.1 s at 0.5 then 0.2 s at 1.0
+    assert pan == pytest.approx(0.25) and tilt == pytest.approx(-0.02)
+    assert history.turned_since(10.4, 10.4) == (0.0, 0.0)
+
+
+def test_target_rate_estimator_follows_a_constant_rate_and_ignores_repeats() -> None:
+    estimator = TargetRateEstimator(smoothing=0.5)
+    for k in range(20):
+        rate = estimator.update(k * 0.1, 0.3 * k * 0.1)
+    assert rate == pytest.approx(0.3, rel=1e-3)
+    assert estimator.update(1.9, 123.0) == rate  # the same image time again: no update
+    assert estimator.update(5.0, 0.0) == 0.0     # after a long gap the estimate restarts
+
+
+def test_feedforward_is_added_before_the_limits() -> None:
+    axis = AxisController(AxisGains(kp=1.0, ki=0.0, kd=0.0, max_rate=1.0, max_accel=100.0))
+    assert axis.update(0.0, DT, feedforward=0.4) == pytest.approx(0.4)
+    assert axis.update(0.2, DT, feedforward=0.4) == pytest.approx(0.6)
+    assert axis.update(2.0, DT, feedforward=0.4) == pytest.approx(1.0)  # clamped
 
 
 def test_bad_gains_are_reported() -> None:
@@ -119,10 +156,24 @@ def test_node_stops_within_timeout_then_is_silent(controller):
     assert len(zeros) == 1
 
 
+def test_node_ignores_stale_detections(controller):
+    client, publisher, commands = controller
+    client.spin_for(0.6)
+    commands.clear()
+    for _ in range(10):
+        stale = detection_at(1100, 600, client.node)
+        stale.header.stamp.sec -= 1  # a second old, timeout_s is 0.3
+        publisher.publish(stale)
+        client.spin_for(0.05)
+    assert not [c for c in commands if any(c.velocity)], 'acted on a detection older than timeout_s'
+
+
 def test_node_refuses_bad_parameters(controller):
     client, _, _ = controller
     result = client.set_parameters('ptz_controller_node', {'max_rate': -1.0})[0]
     assert not result.successful and 'max_rate' in result.reason
     result = client.set_parameters('ptz_controller_node', {'kp': 'fast'})[0]
     assert not result.successful
+    result = client.set_parameters('ptz_controller_node', {'feedforward': 3.0})[0]
+    assert not result.successful and 'feedforward' in result.reason
     assert client.set_parameters('ptz_controller_node', {'kp': 1.5})[0].successful

@@ -1,0 +1,215 @@
+"""Running the PTZ loop (simulator, controller and a detection source) and measuring how well it centres.
+
+The detection source is either the SiamTPN tracker_node or a ground-truth "oracle" that republishes
+the simulator's true box, so the control loop can be judged apart from the network.
+"""
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional, Tuple
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Image, JointState
+from vision_msgs.msg import Detection2D
+
+from .launching import start_node, stop_node
+
+RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+ORACLE_TOPIC = '/oracle/detection'
+TRACKER_TOPIC = '/tracker_node/detection'
+
+
+def stamp_seconds(header) -> float:
+    """Return a header stamp in seconds."""
+    return header.stamp.sec + header.stamp.nanosec * 1e-9
+
+
+def _box(msg: Detection2D) -> Tuple[float, float, float, float]:
+    b = msg.bbox
+    return b.center.position.x, b.center.position.y, b.size_x, b.size_y
+
+
+@dataclass
+class Recording:
+    """What happened in a run, by topic; times in seconds (image stamps, or arrival for commands)."""
+
+    width: int
+    height: int
+    truth: List[Tuple[float, float, float, float, float, bool]] = field(default_factory=list)
+    detections: List[Tuple[float, float, float, float, float, float]] = field(default_factory=list)
+    commands: List[Tuple[float, float, float, float]] = field(default_factory=list)
+    joints: List[Tuple[float, ...]] = field(default_factory=list)
+    timings: List[Dict[str, str]] = field(default_factory=list)
+    images: List[Tuple[float, np.ndarray]] = field(default_factory=list)
+    detections_stopped_at: Optional[float] = None
+
+
+class Recorder:
+    """An in-process node recording the loop's topics; with `relay`, it is also the ground-truth oracle."""
+
+    def __init__(self, recording: Recording, relay: bool, keep_images: bool = False) -> None:
+        self.recording = recording
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node('closed_loop_recorder', context=self.context)
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.relaying = relay
+        self.oracle = self.node.create_publisher(Detection2D, ORACLE_TOPIC, RELIABLE) if relay else None
+        n = self.node
+        n.create_subscription(Detection2D, '/groundtruth', self._on_truth, RELIABLE)
+        detection_topic = ORACLE_TOPIC if relay else TRACKER_TOPIC
+        n.create_subscription(Detection2D, detection_topic, self._on_detection, RELIABLE)
+        n.create_subscription(JointState, '/ptz_controller_node/cmd', self._on_command, RELIABLE)
+        n.create_subscription(JointState, '/joint_states', self._on_joints, RELIABLE)
+        n.create_subscription(DiagnosticArray, '/tracker_node/timing', self._on_timing, RELIABLE)
+        if keep_images:
+            n.create_subscription(Image, '/camera/image_raw', self._on_image, RELIABLE)
+
+    def _on_truth(self, msg: Detection2D) -> None:
+        visible = bool(msg.results)
+        self.recording.truth.append((stamp_seconds(msg.header), *_box(msg), visible))
+        if self.relaying and visible:
+            self.oracle.publish(msg)
+
+    def _on_detection(self, msg: Detection2D) -> None:
+        score = msg.results[0].hypothesis.score if msg.results else 1.0
+        self.recording.detections.append((stamp_seconds(msg.header), *_box(msg), score))
+
+    def _on_command(self, msg: JointState) -> None:
+        self.recording.commands.append((time.time(), *[float(v) for v in msg.velocity]))
+
+    def _on_joints(self, msg: JointState) -> None:
+        self.recording.joints.append((stamp_seconds(msg.header), *msg.position, *msg.velocity))
+
+    def _on_timing(self, msg: DiagnosticArray) -> None:
+        values = {kv.key: kv.value for kv in msg.status[0].values}
+        values['stamp'] = str(stamp_seconds(msg.header))
+        self.recording.timings.append(values)
+
+    def _on_image(self, msg: Image) -> None:
+        pixels = np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.width, 3).copy()
+        self.recording.images.append((stamp_seconds(msg.header), pixels))
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+def run_oracle_loop(duration_s: float, sim: Dict[str, object], controller: Dict[str, object],
+                    env: Dict[str, str], log_dir: str, stop_detections_after_s: Optional[float] = None,
+                    linger_s: float = 0.0) -> Recording:
+    """Run simulator, controller and ground-truth oracle for `duration_s` seconds of wall time.
+
+    With `stop_detections_after_s` the oracle goes quiet at that moment (the track is "lost") and the
+    run continues for `linger_s` more seconds.
+    """
+    width, height = int(sim.get('width', 640)), int(sim.get('height', 360))
+    recording = Recording(width, height)
+    os.makedirs(log_dir, exist_ok=True)
+    processes = [
+        start_node('ptz_sim_node', sim, remaps=['cmd:=/ptz_controller_node/cmd'], env=env,
+                   log_path=os.path.join(log_dir, 'ptz_sim_node.log')),
+        start_node('ptz_controller_node', controller,
+                   remaps=[f'detection:={ORACLE_TOPIC}', 'camera_info:=/camera/camera_info'], env=env,
+                   log_path=os.path.join(log_dir, 'ptz_controller_node.log')),
+    ]
+    recorder = Recorder(recording, relay=True)
+    try:
+        _wait_for_frames(recorder, processes)
+        recording.truth.clear()
+        recording.commands.clear()
+        recording.joints.clear()
+        recorder.spin_for(stop_detections_after_s if stop_detections_after_s is not None else duration_s)
+        if stop_detections_after_s is not None:
+            recorder.relaying = False
+            recording.detections_stopped_at = time.time()
+            recorder.spin_for(linger_s)
+    finally:
+        recorder.close()
+        for process in processes:
+            stop_node(process)
+    return recording
+
+
+def _wait_for_frames(recorder: Recorder, processes, timeout_s: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not recorder.recording.truth:
+        if time.monotonic() > deadline or any(p.poll() is not None for p in processes):
+            raise RuntimeError('the simulator did not start (see its log)')
+        recorder.spin_for(0.1)
+
+
+def centring_errors(recording: Recording) -> np.ndarray:
+    """Return (N, 3): time, horizontal and vertical offset of the target from the image centre.
+
+    Time counts from the first frame; offsets are fractions of the image width and height; one row
+    per frame with the target visible.
+    """
+    rows = [(t, (cx - recording.width / 2) / recording.width, (cy - recording.height / 2) / recording.height)
+            for t, cx, cy, _, _, visible in recording.truth if visible]
+    out = np.asarray(rows, dtype=np.float64).reshape(-1, 3)
+    if len(out):
+        out[:, 0] -= recording.truth[0][0]
+    return out
+
+
+def centring_metrics(recording: Recording, tolerance: float = 0.05) -> Dict[str, float]:
+    """Settling time (after which the error stays within `tolerance`), RMS and max error after it."""
+    errors = centring_errors(recording)
+    if not len(errors):
+        return {'frames': 0, 'settling_s': math.nan, 'rms_after_settling': math.nan,
+                'max_after_settling': math.nan}
+    radial = np.max(np.abs(errors[:, 1:]), axis=1)
+    outside = np.flatnonzero(radial > tolerance)
+    settle_index = 0 if not len(outside) else outside[-1] + 1
+    settled = errors[settle_index:]
+    rms = float(np.sqrt(np.mean(np.sum(settled[:, 1:] ** 2, axis=1)))) if len(settled) else math.nan
+    return {'frames': int(len(errors)),
+            'settling_s': float(errors[settle_index, 0]) if settle_index < len(errors) else math.nan,
+            'rms_after_settling': rms,
+            'max_after_settling': float(radial[settle_index:].max()) if len(settled) else math.nan,
+            'rms_overall': float(np.sqrt(np.mean(np.sum(errors[:, 1:] ** 2, axis=1))))}
+
+
+def plot_closed_loop(recording: Recording, path: str, title: str = '') -> None:
+    """Centring error and commands over time, one PNG."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    errors = centring_errors(recording)
+    start = recording.truth[0][0] if recording.truth else 0.0
+    commands = np.asarray(recording.commands, dtype=np.float64).reshape(-1, 4)
+    figure, (top, bottom) = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
+    top.plot(errors[:, 0], 100 * errors[:, 1], label='horizontal (% of width)')
+    top.plot(errors[:, 0], 100 * errors[:, 2], label='vertical (% of height)')
+    top.axhspan(-5, 5, color='green', alpha=0.08, label='±5%')
+    top.set_ylabel('centring error (%)')
+    top.legend(loc='upper right')
+    top.grid(True, alpha=0.3)
+    if len(commands):
+        t = commands[:, 0] - start
+        for column, name in ((1, 'pan rad/s'), (2, 'tilt rad/s'), (3, 'zoom 1/s')):
+            bottom.plot(t, commands[:, column], label=name)
+    if recording.detections_stopped_at is not None:
+        for axis in (top, bottom):
+            axis.axvline(recording.detections_stopped_at - start, color='k', linestyle='--', linewidth=1)
+    bottom.set_xlabel('time (s)')
+    bottom.set_ylabel('command')
+    bottom.legend(loc='upper right')
+    bottom.grid(True, alpha=0.3)
+    if title:
+        top.set_title(title)
+    figure.tight_layout()
+    figure.savefig(path, dpi=100)
+    plt.close(figure)

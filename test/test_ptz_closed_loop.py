@@ -1,0 +1,47 @@
+"""Closed loop over DDS: ptz_sim_node + ptz_controller_node + a ground-truth oracle as the detector."""
+import numpy as np
+import pytest
+
+from siamtpn_ros.closed_loop import centring_errors, run_oracle_loop
+
+RATE_HZ, TIMEOUT_S, MAX_RATE, ZOOM_MAX_RATE = 20.0, 0.4, 1.5, 0.5
+
+
+@pytest.fixture(scope='module')
+def loop(ros_env, tmp_path_factory):
+    sim = {'seed': 3, 'target_speed': 1.0, 'start_offset_deg': 6.0, 'width': 480, 'height': 270}
+    controller = {'rate_hz': RATE_HZ, 'timeout_s': TIMEOUT_S, 'max_rate': MAX_RATE,
+                  'zoom_max_rate': ZOOM_MAX_RATE}
+    return run_oracle_loop(14.0, sim, controller, ros_env, str(tmp_path_factory.mktemp('loop')),
+                           stop_detections_after_s=14.0, linger_s=2.0)
+
+
+def test_target_stays_centred_after_settling(loop) -> None:
+    errors = centring_errors(loop)
+    stopped = loop.detections_stopped_at - loop.truth[0][0]
+    moving = errors[(errors[:, 0] > 4.0) & (errors[:, 0] < stopped)]
+    assert len(moving) > 100, 'too few frames recorded'
+    worst = np.max(np.abs(moving[:, 1:]))
+    assert worst < 0.05, f'centre left the 5% band: {worst:.3f}'
+    # ... and it really moved: the head had to turn to keep it there.
+    pans = np.asarray([j[1] for j in loop.joints])
+    assert np.ptp(pans) > 0.2
+
+
+def test_commands_never_exceed_their_limits(loop) -> None:
+    commands = np.asarray([c[1:] for c in loop.commands])
+    assert len(commands) > 100
+    assert np.abs(commands[:, :2]).max() <= MAX_RATE + 1e-9
+    assert np.abs(commands[:, 2]).max() <= ZOOM_MAX_RATE + 1e-9
+
+
+def test_camera_stops_when_detections_stop(loop) -> None:
+    stop = loop.detections_stopped_at
+    after = [c for c in loop.commands if c[0] > stop]
+    assert after, 'no command after the detections stopped'
+    zeros = [c for c in after if not any(c[1:])]
+    assert len(zeros) == 1 and after[-1] is zeros[0], 'expected exactly one zero command, then silence'
+    # The oracle's last relayed box was up to one frame before `stop`; allow that frame plus transport.
+    assert zeros[0][0] - stop <= TIMEOUT_S + 1 / RATE_HZ + 0.15
+    settled = [j for j in loop.joints if j[0] > zeros[0][0] + 1.0]
+    assert settled and all(abs(j[4]) < 1e-3 and abs(j[5]) < 1e-3 for j in settled)
