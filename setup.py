@@ -30,6 +30,9 @@ setup(
             'ptz_sim_node = siamtpn_ros.ptz_sim_node:main',
             'track_sequence = siamtpn_core.cli.track_sequence:main',
             'train = siamtpn_core.cli.train:main',
+            'seq2bag = siamtpn_ros.tools.seq2bag:main',
+            'bag_replay = siamtpn_ros.tools.bag_replay:main',
+            'evaluate = siamtpn_ros.tools.evaluate:main',
         ],
     },
 )

@@ -19,7 +19,8 @@ RUNS = {'slow': 1.0, 'fast': 2.5}
 
 def main() -> int:
     """Run both targets and report."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--seconds', type=float, default=30.0, help='length of each run')
     parser.add_argument('--output', default='output/ptz_closed_loop')
     parser.add_argument('--seed', type=int, default=3)

@@ -13,6 +13,7 @@ from typing import Dict, List, Optional, Sequence
 import cv2
 import numpy as np
 
+from ..sequences import read_groundtruth, SequenceError
 from ..synthetic import ProceduralSequence
 
 
@@ -49,24 +50,13 @@ def read_image(path: str) -> np.ndarray:
 
 def read_boxes(path: str) -> np.ndarray:
     """x,y,w,h per line (commas, tabs or spaces; NaN lines allowed) as an (N, 4) float array."""
-    if not os.path.isfile(path):
-        raise DatasetEntryError(f'{path}: annotation file not found')
-    rows = []
-    with open(path) as handle:
-        for number, line in enumerate(handle, start=1):
-            fields = line.replace(',', ' ').replace('\t', ' ').split()
-            if not fields:
-                continue
-            try:
-                values = [float(v) for v in fields]
-            except ValueError:
-                raise DatasetEntryError(f'{path}:{number}: not numbers: {line.strip()!r}') from None
-            if len(values) != 4:
-                raise DatasetEntryError(f'{path}:{number}: expected 4 values (x,y,w,h), got {len(values)}')
-            rows.append(values)
-    if not rows:
+    try:
+        boxes = read_groundtruth(path)
+    except SequenceError as exc:
+        raise DatasetEntryError(str(exc)) from None
+    if not boxes:
         raise DatasetEntryError(f'{path}: no boxes')
-    return np.asarray(rows, dtype=np.float64)
+    return np.asarray([b if b is not None else (np.nan,) * 4 for b in boxes], dtype=np.float64)
 
 
 def read_flags(path: str, count: int, separator: Optional[str] = None) -> np.ndarray:

@@ -1,0 +1,1 @@
+"""One-pass evaluation (OPE) as the OTB/UAV123 toolkits define it, peers, and reports."""
