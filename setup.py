@@ -33,6 +33,7 @@ setup(
             'seq2bag = siamtpn_ros.tools.seq2bag:main',
             'bag_replay = siamtpn_ros.tools.bag_replay:main',
             'evaluate = siamtpn_ros.tools.evaluate:main',
+            'compare_trackers = siamtpn_core.cli.compare_trackers:main',
         ],
     },
 )

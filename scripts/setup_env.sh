@@ -35,8 +35,14 @@ step "python packages (requirements/base.txt)"
 req_digest="$(digest "$ROOT/requirements/base.txt")"
 if ! is_done requirements "$req_digest"; then
   rm -f "$STAMPS/requirements" "$STAMPS/cmake-paths" "$STAMPS/vision_msgs"
+  requirements="$ROOT/requirements/base.txt"
+  if "$PY" -m pip show -q opencv-contrib-python-headless 2>/dev/null; then
+    # The evaluation extra replaced OpenCV with its contrib build: never install both side by side.
+    requirements="$VENV/requirements-without-opencv.txt"
+    grep -v '^opencv-python-headless' "$ROOT/requirements/base.txt" > "$requirements"
+  fi
   # The machine's pip config names local index folders that may be absent: drop those warnings.
-  "$PY" -m pip install --disable-pip-version-check -q -r "$ROOT/requirements/base.txt" \
+  "$PY" -m pip install --disable-pip-version-check -q -r "$requirements" \
     2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
   mark_done requirements "$req_digest"
 fi

@@ -1,0 +1,125 @@
+"""compare_trackers: SiamTPN beside CSRT, KCF, MIL and NanoTrack v2 on the same sequences and metrics.
+
+    compare_trackers --sequences ../shared/data/sequences --weights MODEL
+                     [--trackers siamtpn,csrt,kcf,mil,nanotrack] [--nanotrack-dir ../shared/peers/nanotrack_v2] [--output output/peers]
+
+Every tracker runs one-pass (OPE) on every sequence, on one thread, initialised with the first
+ground-truth box. Prints and writes the side-by-side table (AUC, precision@20, FPS) per tracker over all
+sequences and per sequence, with success/precision plots. CSRT and KCF need the evaluation extra
+(scripts/setup_eval_extra.sh); trackers that cannot run are listed with the reason.
+"""
+import argparse
+import os
+import pathlib
+import sys
+from typing import Dict, List, Optional, Sequence
+
+import numpy as np
+
+from ..evaluation.metrics import evaluate, iou
+from ..evaluation.report import format_table, plot_curves, plot_iou_over_time, write_json
+from ..evaluation.trackers import available_trackers, make_tracker, run_sequence
+from ..sequences import list_frames, read_groundtruth, read_rgb, SequenceError
+
+DEFAULT_TRACKERS = 'siamtpn,csrt,kcf,mil,nanotrack'
+
+
+def load_sequence(folder: pathlib.Path):
+    """Frames (RGB) and ground truth (N, 4; NaN where absent) of a sequence folder."""
+    frames = [read_rgb(p) for p in list_frames(folder)]
+    boxes = read_groundtruth(folder / 'groundtruth.txt')
+    if len(boxes) != len(frames):
+        raise SequenceError(f'{folder}: {len(frames)} frames but {len(boxes)} ground-truth lines')
+    if boxes[0] is None:
+        raise SequenceError(f'{folder}: the first frame has no ground-truth box to initialise on')
+    return frames, np.asarray([b if b is not None else (np.nan,) * 4 for b in boxes], dtype=np.float64)
+
+
+def compare(sequence_dirs: Sequence[pathlib.Path], trackers: Sequence[str], weights: str, nanotrack_dir: str,
+            output: str) -> List[Dict[str, object]]:
+    """Run every tracker on every sequence; write reports; returns the overall rows."""
+    reasons = available_trackers(trackers, weights, nanotrack_dir)
+    for name, reason in reasons.items():
+        if reason:
+            print(f'skipping {name}: {reason}')
+    runnable = [t for t in trackers if not reasons[t]]
+    pooled: Dict[str, Dict[str, list]] = {t: {'pred': [], 'truth': [], 'times': []} for t in runnable}
+    per_sequence = []
+    for folder in sequence_dirs:
+        frames, truth = load_sequence(folder)
+        print(f'{folder.name}: {len(frames)} frames', flush=True)
+        results, overlaps = {}, {}
+        for name in runnable:
+            tracker = make_tracker(name, weights, nanotrack_dir)
+            predicted, times = run_sequence(tracker, frames, tuple(truth[0]), progress=True)
+            result = evaluate(predicted, truth)
+            results[tracker.name] = result
+            overlaps[tracker.name] = iou(predicted, np.nan_to_num(truth))
+            fps = len(times) / sum(times)
+            per_sequence.append({'sequence': folder.name, 'tracker': tracker.name, 'auc': result.auc,
+                                 'precision_20': result.precision_20, 'fps': fps})
+            pooled[name]['pred'].append(predicted)
+            pooled[name]['truth'].append(truth)
+            pooled[name]['times'] += times
+        plot_curves(results, os.path.join(output, f'{folder.name}_curves.png'), folder.name)
+        plot_iou_over_time(overlaps, os.path.join(output, f'{folder.name}_iou.png'), f'{folder.name}: IoU')
+    overall, overall_results = [], {}
+    for name in runnable:
+        data = pooled[name]
+        tracker_name = make_tracker(name, weights, nanotrack_dir).name
+        mean_auc = float(np.mean([r['auc'] for r in per_sequence if r['tracker'] == tracker_name]))
+        mean_p20 = float(np.mean([r['precision_20'] for r in per_sequence if r['tracker'] == tracker_name]))
+        pooled_result = evaluate(np.concatenate(data['pred']), np.concatenate(data['truth']))
+        overall_results[tracker_name] = pooled_result
+        overall.append({'tracker': tracker_name, 'auc': mean_auc, 'precision_20': mean_p20,
+                        'auc_all_frames': pooled_result.auc, 'fps': len(data['times']) / sum(data['times'])})
+    overall.sort(key=lambda r: -r['auc'])
+    plot_curves(overall_results, os.path.join(output, 'all_sequences_curves.png'),
+                'all sequences (pooled frames)')
+    write_json(os.path.join(output, 'summary.json'), {'overall': overall, 'per_sequence': per_sequence,
+                                                      'skipped': {k: v for k, v in reasons.items() if v}})
+    table = format_table(overall, ('tracker', 'auc', 'precision_20', 'auc_all_frames', 'fps'))
+    detail = format_table(per_sequence, ('sequence', 'tracker', 'auc', 'precision_20', 'fps'))
+    with open(os.path.join(output, 'table.md'), 'w') as handle:
+        handle.write(f'{table}\n\nPer sequence:\n\n{detail}\n')
+    print(f'\n{table}\n\nper sequence:\n{detail}')
+    return overall
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point of `compare_trackers`."""
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--sequences', required=True, help='a folder of sequence folders, or one sequence')
+    parser.add_argument('--weights', default='', help='SiamTPN checkpoint (default: the shipped demo model)')
+    parser.add_argument('--trackers', default=DEFAULT_TRACKERS)
+    parser.add_argument('--nanotrack-dir', default='', help='folder with the NanoTrack v2 ONNX files')
+    parser.add_argument('--output', default='output/peers')
+    args = parser.parse_args(argv)
+    root = pathlib.Path(args.sequences)
+    folders = [root] if (root / 'groundtruth.txt').is_file() else \
+        sorted(p for p in root.iterdir() if (p / 'groundtruth.txt').is_file()) if root.is_dir() else []
+    if not folders:
+        print(f'compare_trackers: no sequence folders (with groundtruth.txt) in {root}', file=sys.stderr)
+        return 2
+    weights = args.weights or _demo_model()
+    os.makedirs(args.output, exist_ok=True)
+    try:
+        compare(folders, [t.strip() for t in args.trackers.split(',') if t.strip()], weights,
+                args.nanotrack_dir, args.output)
+    except SequenceError as exc:
+        print(f'compare_trackers: {exc}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print('compare_trackers: interrupted', file=sys.stderr)
+        return 130
+    return 0
+
+
+def _demo_model() -> str:
+    path = pathlib.Path(__file__).resolve().parent.parent / 'data' / 'siamtpn_demo.pt'
+    return str(path) if path.is_file() else ''
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,128 @@
+"""Trackers under one interface for the OPE harness: SiamTPN and OpenCV's CSRT, KCF, MIL and NanoTrack."""
+import os
+import time
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+Box = Tuple[float, float, float, float]
+CONTRIB_HINT = ('needs OpenCV contrib: run scripts/setup_eval_extra.sh (swaps opencv-python-headless for '
+                'opencv-contrib-python-headless)')
+
+
+class TrackerUnavailable(RuntimeError):
+    """A peer cannot run here (missing package or model files); the message says what to install."""
+
+
+class SequenceTracker:
+    """init on the first frame, then update per frame; images are RGB uint8, boxes x, y, w, h."""
+
+    name = 'tracker'
+
+    def init(self, image: np.ndarray, box: Box) -> None:
+        raise NotImplementedError
+
+    def update(self, image: np.ndarray) -> Optional[Box]:
+        raise NotImplementedError
+
+
+class SiamTPNSequenceTracker(SequenceTracker):
+    """siamtpn_core's Tracker (one thread): a box for every frame, as OPE expects."""
+
+    def __init__(self, weights: str, name: str = 'SiamTPN', **settings: object) -> None:
+        from ..tracker import Tracker
+        self.name = name
+        self.tracker = Tracker.from_checkpoint(weights, threads=1, **settings)
+
+    def init(self, image: np.ndarray, box: Box) -> None:
+        self.tracker.init(image, box)
+
+    def update(self, image: np.ndarray) -> Optional[Box]:
+        return self.tracker.track(image).box_xywh
+
+
+def _opencv_factory(kind: str) -> Callable[[], object]:
+    names = {'csrt': 'TrackerCSRT', 'kcf': 'TrackerKCF', 'mil': 'TrackerMIL'}[kind]
+    for owner in (cv2, getattr(cv2, 'legacy', None)):
+        if owner is None:
+            continue
+        factory = getattr(owner, f'{names}_create', None)
+        factory = factory or getattr(getattr(owner, names, None), 'create', None)
+        if factory is not None:
+            return factory
+    raise TrackerUnavailable(f'{kind.upper()} {CONTRIB_HINT}' if kind != 'mil' else 'OpenCV lacks TrackerMIL')
+
+
+class OpenCvSequenceTracker(SequenceTracker):
+    """OpenCV's classic trackers; they take BGR images and integer boxes."""
+
+    def __init__(self, kind: str, nanotrack_dir: str = '') -> None:
+        self.kind = kind
+        self.name = {'csrt': 'CSRT', 'kcf': 'KCF', 'mil': 'MIL', 'nanotrack': 'NanoTrack v2'}[kind]
+        if kind == 'nanotrack':
+            backbone = os.path.join(nanotrack_dir, 'nanotrack_backbone_sim.onnx')
+            head = os.path.join(nanotrack_dir, 'nanotrack_head_sim.onnx')
+            if not (os.path.isfile(backbone) and os.path.isfile(head)):
+                where = nanotrack_dir or '(no --nanotrack-dir given)'
+                raise TrackerUnavailable(f'NanoTrack model files not found in {where}')
+            params = cv2.TrackerNano_Params()
+            params.backbone, params.neckhead = backbone, head
+            self._make = lambda: cv2.TrackerNano_create(params)
+        else:
+            self._make = _opencv_factory(kind)
+        self._tracker = None
+
+    def init(self, image: np.ndarray, box: Box) -> None:
+        self._tracker = self._make()
+        x, y, w, h = (int(round(v)) for v in box)
+        self._tracker.init(cv2.cvtColor(image, cv2.COLOR_RGB2BGR), (x, y, max(1, w), max(1, h)))
+
+    def update(self, image: np.ndarray) -> Optional[Box]:
+        ok, box = self._tracker.update(cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+        return tuple(float(v) for v in box) if ok else None
+
+
+def make_tracker(name: str, weights: str = '', nanotrack_dir: str = '') -> SequenceTracker:
+    """Create a tracker by name: siamtpn, csrt, kcf, mil or nanotrack."""
+    cv2.setNumThreads(1)
+    if name == 'siamtpn':
+        if not weights:
+            raise TrackerUnavailable('SiamTPN needs --weights')
+        return SiamTPNSequenceTracker(weights)
+    if name in ('csrt', 'kcf', 'mil', 'nanotrack'):
+        return OpenCvSequenceTracker(name, nanotrack_dir)
+    raise TrackerUnavailable(f'unknown tracker {name!r}')
+
+
+def run_sequence(tracker: SequenceTracker, frames: Sequence[np.ndarray], first_box: Box,
+                 progress: bool = False) -> Tuple[np.ndarray, List[float]]:
+    """Run one pass: init on frame 0 with `first_box`, then update on every later frame.
+
+    Returns the boxes (N, 4; NaN = no output) and the per-frame update times in seconds.
+    """
+    boxes = np.full((len(frames), 4), np.nan)
+    boxes[0] = first_box
+    tracker.init(frames[0], first_box)
+    times = []
+    steps = tqdm(range(1, len(frames)), desc=tracker.name, unit='frame', disable=not progress, leave=False)
+    for index in steps:
+        start = time.perf_counter()
+        box = tracker.update(frames[index])
+        times.append(time.perf_counter() - start)
+        if box is not None:
+            boxes[index] = box
+    return boxes, times
+
+
+def available_trackers(names: Sequence[str], weights: str, nanotrack_dir: str) -> Dict[str, str]:
+    """Name -> '' when the tracker can run, else the reason it cannot."""
+    out = {}
+    for name in names:
+        try:
+            make_tracker(name, weights, nanotrack_dir)
+            out[name] = ''
+        except TrackerUnavailable as exc:
+            out[name] = str(exc)
+    return out
