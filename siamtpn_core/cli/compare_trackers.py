@@ -1,7 +1,8 @@
 """compare_trackers: SiamTPN beside CSRT, KCF, MIL and NanoTrack v2 on the same sequences and metrics.
 
     compare_trackers --sequences ../shared/data/sequences --weights MODEL
-                     [--trackers siamtpn,csrt,kcf,mil,nanotrack] [--nanotrack-dir ../shared/peers/nanotrack_v2] [--output output/peers]
+                     [--trackers siamtpn,csrt,kcf,mil,nanotrack]
+                     [--nanotrack-dir ../shared/peers/nanotrack_v2] [--output output/peers]
 
 Every tracker runs one-pass (OPE) on every sequence, on one thread, initialised with the first
 ground-truth box. Prints and writes the side-by-side table (AUC, precision@20, FPS) per tracker over all
