@@ -1,143 +1,234 @@
-"""Today's main job: tracker_node live over DDS on a generated sequence, target set by parameter service.
+"""The main job, end to end, on an embedded default.
 
-No trained SiamTPN weights ship yet, so the network is randomly initialised (seeded): the run shows the
-whole pipeline (DDS transport, target setting, per-frame timing), not tracking quality. Pass --weights
-with a real checkpoint to track for real.
+The PTZ simulator is the camera, tracker_node runs the shipped demo model, ptz_controller_node steers
+the simulated head; the operator sets the target through the parameter service. Everything is recorded
+to a bag, and the run leaves an annotated video, a plot and a summary.
+
+    scripts/demo.sh [--duration 30] [--output output/demo] [--weights CKPT]
+    scripts/demo.sh --bag PATH [--box X Y W H]      # replay your own bag through the nodes instead
 """
 import argparse
+import json
 import os
-import pathlib
-import signal
-import statistics
-import subprocess
+import shutil
 import sys
-import tempfile
 import time
+from typing import Dict, List, Optional
 
-import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import Image
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import CameraInfo, Image, JointState
+from tqdm import tqdm
 from vision_msgs.msg import Detection2D
 
-from siamtpn_core.checkpoint import save_random_checkpoint
+from siamtpn_core.cli.compare_trackers import _demo_model
+from siamtpn_ros.bag_io import BagWriter, detection_box
+from siamtpn_ros.launching import isolated_ros_environment, start_node, stop_node
+from siamtpn_ros.run_analysis import load_run, plot_run, summarize, write_video
+from siamtpn_ros.tools import bag_replay, evaluate
 
-ROOT = pathlib.Path(__file__).resolve().parent.parent
-
-
-def say(text: str) -> None:
-    print(f'[demo] {text}', flush=True)
-
-
-def make_frames(count: int, height: int = 360, width: int = 640):
-    rng = np.random.default_rng(1)
-    background = np.kron(rng.integers(0, 256, (height // 8, width // 8, 3), dtype=np.uint8),
-                         np.ones((8, 8, 1), np.uint8))
-    target = np.kron(rng.integers(0, 256, (8, 8, 3), dtype=np.uint8), np.ones((6, 6, 1), np.uint8))
-    for index in range(count):
-        x = int(200 + 120 * np.sin(index / 15))
-        y = int(150 + 60 * np.cos(index / 20))
-        frame = background.copy()
-        frame[y:y + 48, x:x + 48] = target
-        yield frame, (x, y, 48, 48)
+RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+RECORDED = {'/camera/image_raw': (Image, 'sensor_msgs/msg/Image'),
+            '/camera/camera_info': (CameraInfo, 'sensor_msgs/msg/CameraInfo'),
+            '/groundtruth': (Detection2D, 'vision_msgs/msg/Detection2D'),
+            '/joint_states': (JointState, 'sensor_msgs/msg/JointState'),
+            '/tracker_node/detection': (Detection2D, 'vision_msgs/msg/Detection2D'),
+            '/tracker_node/timing': (DiagnosticArray, 'diagnostic_msgs/msg/DiagnosticArray'),
+            '/ptz_controller_node/cmd': (JointState, 'sensor_msgs/msg/JointState')}
+SIM_RATE_HZ = 15.0
 
 
-def random_checkpoint(folder: str) -> str:
-    path = os.path.join(folder, 'random_siamtpn.pt')
-    save_random_checkpoint(path, seed=0)
-    return path
+def say(stage: str, text: str) -> None:
+    print(f'[demo {stage}] {text}', flush=True)
+
+
+class Operator:
+    """Records every topic of the run into a bag and sets the target as an operator would."""
+
+    def __init__(self, writer: BagWriter) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node('demo_operator', context=self.context)
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.truth: List[Detection2D] = []
+        self.timings = 0
+        for topic, (cls, msgtype) in RECORDED.items():
+            callback = self._recorder(writer, topic, msgtype)
+            self.node.create_subscription(cls, topic, callback, RELIABLE, raw=True)
+
+    def _recorder(self, writer: BagWriter, topic: str, msgtype: str):
+        def record(raw: bytes) -> None:
+            writer.write_raw(topic, msgtype, raw, time.time_ns())
+            if topic == '/groundtruth':
+                self.truth.append(deserialize_message(raw, Detection2D))
+            elif topic == '/tracker_node/timing':
+                self.timings += 1
+        return record
+
+    def spin_until(self, condition, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while not condition():
+            if time.monotonic() > deadline:
+                return False
+            self.executor.spin_once(timeout_sec=0.02)
+        return True
+
+    def set_target(self) -> str:
+        """Pick the target on the latest frame (its true box, as a person would draw it)."""
+        client = self.node.create_client(SetParameters, '/tracker_node/set_parameters')
+        if not self.spin_until(client.service_is_ready, 60):
+            return 'tracker_node/set_parameters is not available'
+        box = detection_box(self.truth[-1])
+        rounded = [float(round(v)) for v in box]
+        say('2/5', f'operator: ros2 param set /tracker_node target_box "{[int(v) for v in rounded]}"')
+        value = Parameter('target_box', value=rounded).get_parameter_value()
+        future = client.call_async(SetParameters.Request(parameters=[ParameterMsg(name='target_box',
+                                                                                  value=value)]))
+        self.spin_until(future.done, 20)
+        result = future.result().results[0]
+        return '' if result.successful else result.reason
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+def run_simulation(args, env: Dict[str, str], bag: str) -> None:
+    """Run simulator, tracker and controller live, recorded to `bag`."""
+    logs = os.path.join(args.output, 'logs')
+    os.makedirs(logs, exist_ok=True)
+    say('1/5', 'starting ptz_sim_node (640x360 at 15 Hz), tracker_node (demo model, 1 thread) and '
+        'ptz_controller_node')
+    processes = [
+        start_node('ptz_sim_node', {'seed': args.seed, 'rate_hz': SIM_RATE_HZ, 'target_speed': args.speed,
+                                    'start_offset_deg': 4.0},
+                   remaps=['cmd:=/ptz_controller_node/cmd'], env=env, log_path=os.path.join(logs, 'sim.log')),
+        start_node('tracker_node', {'weights': args.weights, 'threads': 1},
+                   remaps=['image:=/camera/image_raw'], env=env, log_path=os.path.join(logs, 'tracker.log')),
+        start_node('ptz_controller_node', {'image_width': 640, 'image_height': 360},
+                   remaps=['detection:=/tracker_node/detection', 'camera_info:=/camera/camera_info'], env=env,
+                   log_path=os.path.join(logs, 'controller.log')),
+    ]
+    try:
+        with BagWriter(bag, 'mcap') as writer:
+            operator = Operator(writer)
+            try:
+                _operate(operator, processes, args)
+            finally:
+                operator.close()
+    finally:
+        say('4/5', 'stopping the nodes (Ctrl-C, as a user would)')
+        for process in processes:
+            stop_node(process)
+
+
+def _operate(operator: Operator, processes, args) -> None:
+    # A moment after start: the camera streams and the tracker has frames (it answers each on ~/timing).
+    if not operator.spin_until(lambda: len(operator.truth) > SIM_RATE_HZ and operator.timings > 5, 120):
+        raise RuntimeError('the simulator or the tracker did not start: see the logs in the output folder')
+    reason = operator.set_target()
+    if reason:
+        raise RuntimeError(f'target refused: {reason}')
+    start, frames = len(operator.truth), int(args.duration * SIM_RATE_HZ)
+    say('3/5', f'tracking and steering for {args.duration:.0f} s of simulated time ({frames} frames)')
+    with tqdm(total=frames, unit='frame', desc='closed loop') as progress:
+        while len(operator.truth) - start < frames:
+            if any(p.poll() is not None for p in processes):
+                raise RuntimeError('a node exited early: see output logs')
+            done = len(operator.truth) - start
+            operator.spin_until(lambda: len(operator.truth) - start > done, 5)
+            progress.update(len(operator.truth) - start - progress.n)
+
+
+def run_bag(args, env: Dict[str, str], bag: str) -> Optional[str]:
+    """Replay a user's bag through tracker_node and ptz_controller_node; returns the OPE table, if any."""
+    logs = os.path.join(args.output, 'logs')
+    os.makedirs(logs, exist_ok=True)
+    say('1/5', f'starting tracker_node (1 thread) and ptz_controller_node for {args.bag}')
+    processes = [
+        start_node('tracker_node', {'weights': args.weights, 'threads': 1, 'max_frame_age_ms': 0.0},
+                   remaps=['image:=/camera/image_raw'], env=env, log_path=os.path.join(logs, 'tracker.log')),
+        start_node('ptz_controller_node', {}, remaps=['detection:=/tracker_node/detection',
+                                                      'camera_info:=/camera/camera_info'],
+                   env=env, log_path=os.path.join(logs, 'controller.log')),
+    ]
+    replay_args = ['--record-images', '--record-commands', '/ptz_controller_node/cmd', args.bag, bag]
+    replay_args += ['--init-box', *map(str, args.box)] if args.box else ['--init', 'groundtruth']
+    source = '--box' if args.box else 'the ground truth'
+    say('2/5', f'replaying (lockstep); the target is set from {source}')
+    try:
+        bag_replay.replay(bag_replay.build_parser().parse_args(replay_args))
+    finally:
+        say('4/5', 'stopping the nodes')
+        for process in processes:
+            stop_node(process)
+    return None
+
+
+def report(args, bag: str) -> Dict[str, float]:
+    """Video, plot and summary from the recorded bag."""
+    say('5/5', 'writing the annotated video, the plot and the summary from the bag')
+    run = load_run(bag)
+    summary = summarize(run)
+    video = write_video(bag, run, os.path.join(args.output, 'tracking.mp4'), SIM_RATE_HZ)
+    plot = os.path.join(args.output, 'run.png')
+    plot_run(run, plot, 'SiamTPN demo: centring, IoU and PTZ commands')
+    if any(t is not None for t in run.truth.values()):
+        truth, predicted, stats = evaluate.boxes_from_bag(bag)
+        ope = evaluate.report_sequence('run', truth, predicted, stats, os.path.join(args.output, 'ope'))
+        summary.update({f'ope_{k}': v for k, v in ope.items() if k in ('auc', 'precision_20')})
+    with open(os.path.join(args.output, 'summary.json'), 'w') as handle:
+        json.dump({**summary, 'bag': bag, 'video': video, 'plot': plot}, handle, indent=2)
+    print('\nsummary')
+    for key, value in summary.items():
+        print(f'  {key:<22} {value:.3f}' if isinstance(value, float) else f'  {key:<22} {value}')
+    for key, value in (('bag', bag), ('video', video), ('plot', plot)):
+        print(f'  {key:<22} {value}')
+    return summary
 
 
 def main() -> int:
-    """Run the demo and print its summary."""
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument('--weights', help='a real checkpoint (default: seeded random weights)')
-    parser.add_argument('--frames', type=int, default=150)
-    parser.add_argument('--rate', type=float, default=10.0, help='frames per second published')
+    """Run the demo."""
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--duration', type=float, default=30.0, help='seconds of simulated time')
+    parser.add_argument('--output', default='output/demo')
+    parser.add_argument('--weights', default='', help='checkpoint (default: the shipped demo model)')
+    parser.add_argument('--seed', type=int, default=7)
+    parser.add_argument('--speed', type=float, default=1.0, help='target speed factor')
+    parser.add_argument('--bag', help='replay this bag instead of the simulator')
+    parser.add_argument('--box', type=float, nargs=4, metavar=('X', 'Y', 'W', 'H'),
+                        help='initial box for --bag')
     args = parser.parse_args()
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               ROS_DOMAIN_ID=os.environ.get('ROS_DOMAIN_ID', str(100 + os.getpid() % 30)),
-               FASTRTPS_DEFAULT_PROFILES_FILE=str(ROOT / 'config' / 'fastdds_profile.xml'))
-    os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID',
-                                           'FASTRTPS_DEFAULT_PROFILES_FILE')})
-    with tempfile.TemporaryDirectory() as tmp:
-        weights = args.weights or random_checkpoint(tmp)
-        say(f'starting tracker_node (weights: {"random, seeded" if not args.weights else weights})')
-        exe = pathlib.Path(sys.prefix) / 'lib' / 'siamtpn_ros' / 'tracker_node'
-        node_proc = subprocess.Popen([str(exe), '--ros-args', '-p', f'weights:={weights}',
-                                      '-p', 'max_frame_age_ms:=0.0', '-r', 'image:=/camera/image_raw'],
-                                     env=env)
-        try:
-            return run_client(args, node_proc)
-        finally:
-            node_proc.send_signal(signal.SIGINT)
-            node_proc.wait(timeout=20)
-
-
-def run_client(args, node_proc) -> int:
-    rclpy.init()
-    node = rclpy.create_node('demo_client')
-    reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-    detections, timings = [], []
-    node.create_subscription(Detection2D, '/tracker_node/detection', detections.append, reliable)
-    node.create_subscription(DiagnosticArray, '/tracker_node/timing', timings.append, reliable)
-    publisher = node.create_publisher(Image, '/camera/image_raw', reliable)
-    client = node.create_client(SetParameters, '/tracker_node/set_parameters')
-    say('waiting for tracker_node ...')
-    while not client.service_is_ready() and node_proc.poll() is None:
-        rclpy.spin_once(node, timeout_sec=0.2)
-    if node_proc.poll() is not None:
-        say('tracker_node exited')
+    args.weights = args.weights or _demo_model()
+    if not args.weights or not os.path.isfile(args.weights):
+        print(f'demo: no model at {args.weights or "siamtpn_core/data/siamtpn_demo.pt"}', file=sys.stderr)
+        return 2
+    env = isolated_ros_environment()
+    bag = os.path.join(args.output, 'run_bag')
+    if os.path.exists(bag):
+        shutil.rmtree(bag)
+    os.makedirs(args.output, exist_ok=True)
+    try:
+        if args.bag:
+            run_bag(args, env, bag)
+        else:
+            run_simulation(args, env, bag)
+    except (RuntimeError, ValueError) as exc:
+        print(f'demo: {exc}', file=sys.stderr)
         return 1
-    frames = list(make_frames(args.frames))
-    period = 1.0 / args.rate
-    truth = []
-    for index, (frame, box) in enumerate(frames):
-        msg = Image(height=frame.shape[0], width=frame.shape[1], encoding='rgb8', step=frame.shape[1] * 3,
-                    data=frame.tobytes())
-        msg.header.stamp = node.get_clock().now().to_msg()
-        msg.header.frame_id = 'camera'
-        publisher.publish(msg)
-        truth.append(box)
-        if index == 3:
-            say(f'operator sets the target through the parameter service: target_box {list(box)}')
-            value = Parameter('target_box', value=[float(v) for v in box]).get_parameter_value()
-            future = client.call_async(SetParameters.Request(
-                parameters=[ParameterMsg(name='target_box', value=value)]))
-            rclpy.spin_until_future_complete(node, future, timeout_sec=10)
-            result = future.result().results[0]
-            say(f'target taken: {result.successful} {result.reason}')
-        end = time.monotonic() + period
-        while time.monotonic() < end:
-            rclpy.spin_once(node, timeout_sec=max(0.0, end - time.monotonic()))
-    end = time.monotonic() + 2
-    while time.monotonic() < end:
-        rclpy.spin_once(node, timeout_sec=0.1)
-    summarize(frames, detections, timings)
-    node.destroy_node()
-    rclpy.shutdown()
+    except KeyboardInterrupt:
+        print('demo: interrupted', file=sys.stderr)
+        return 130
+    report(args, bag)
     return 0
-
-
-def summarize(frames, detections, timings) -> None:
-    values = [{kv.key: kv.value for kv in t.status[0].values} for t in timings]
-    tracked = [v for v in values if v['state'] != 'IDLE']
-    total = [float(v['total_ms']) for v in tracked]
-    latency = [float(v['latency_ms']) for v in tracked]
-    say('summary')
-    print(f'  frames published      {len(frames)}')
-    print(f'  frames processed      {len(values)} ({len(tracked)} while tracking)')
-    print(f'  detections            {len(detections)}')
-    if total:
-        q = statistics.quantiles(latency, n=20) if len(latency) > 1 else latency * 19
-        print(f'  tracker step          {statistics.median(total):.1f} ms median '
-              f'({1000 / statistics.median(total):.1f} FPS)')
-        print(f'  latency p50 / p95     {statistics.median(latency):.1f} / {q[18]:.1f} ms')
-        print(f'  dropped frames        {values[-1]["dropped_frames"]}')
 
 
 if __name__ == '__main__':

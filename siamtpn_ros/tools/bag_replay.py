@@ -22,7 +22,7 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
-from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, JointState
 from tqdm import tqdm
 from vision_msgs.msg import Detection2D
 
@@ -90,7 +90,8 @@ def load_frames(path: str, image_topic: str, node: str) -> List[Frame]:
 class Replayer:
     """Publishes frames, sets the target, and writes the node's answers to the output bag."""
 
-    def __init__(self, node_name: str, image_topic: str, writer: BagWriter) -> None:
+    def __init__(self, node_name: str, image_topic: str, writer: BagWriter, record_images: bool = False,
+                 record_commands: str = '') -> None:
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.node = rclpy.create_node('bag_replay', context=self.context)
@@ -98,6 +99,8 @@ class Replayer:
         self.executor.add_node(self.node)
         self.node_name = node_name.strip('/')
         self.writer = writer
+        self.image_topic = image_topic
+        self.record_images = record_images
         self.answered: set = set()
         info_topic = image_topic.rsplit('/', 1)[0] + '/camera_info'
         self.publishers = {
@@ -109,6 +112,10 @@ class Replayer:
                                       RELIABLE, raw=True)
         self.node.create_subscription(DiagnosticArray, f'/{self.node_name}/timing', self._on_timing,
                                       RELIABLE, raw=True)
+        if record_commands:
+            def on_command(raw: bytes) -> None:
+                writer.write_raw(record_commands, 'sensor_msgs/msg/JointState', raw, time.time_ns())
+            self.node.create_subscription(JointState, record_commands, on_command, RELIABLE, raw=True)
 
     def _on_detection(self, raw: bytes) -> None:
         self.writer.write_raw(f'/{self.node_name}/detection', DETECTION, raw, time.time_ns())
@@ -142,6 +149,9 @@ class Replayer:
             self.publishers[CAMERA_INFO].publish(info)
         self.publishers[frame.msgtype].publish(msg)
         new_stamp = now.nanoseconds
+        if self.record_images:
+            topic = self.image_topic + ('/compressed' if frame.msgtype == COMPRESSED else '')
+            self.writer.write_raw(topic, frame.msgtype, serialize_message(msg), new_stamp)
         if frame.truth_raw is not None:
             truth = deserialize_message(frame.truth_raw, Detection2D)
             truth.header.stamp = msg.header.stamp
@@ -197,7 +207,7 @@ def replay(args) -> Dict[str, int]:
     frames = load_frames(args.input, args.image_topic, args.node)
     counts = {'frames': len(frames), 'answered': 0, 'timeouts': 0}
     with BagWriter(args.output, args.storage) as writer:
-        replayer = Replayer(args.node, args.image_topic, writer)
+        replayer = Replayer(args.node, args.image_topic, writer, args.record_images, args.record_commands)
         try:
             if not replayer.wait_for_node(args.startup_timeout):
                 raise BagError(f'no subscriber on {args.image_topic}: is {args.node} running and remapped?')
@@ -219,9 +229,10 @@ def _run(replayer: Replayer, frames: List[Frame], args, counts: Dict[str, int]) 
         if args.init == 'recorded':
             for raw in frame.inits:
                 replayer.replay_init(raw, stamp)
-        if not initialised and truth_box(frame) is not None:
+        first_box = args.init_box or truth_box(frame)
+        if not initialised and first_box is not None:
             replayer.spin_until(lambda: stamp in replayer.answered, args.timeout)  # the node holds the frame
-            reason = replayer.set_target(truth_box(frame), stamp)
+            reason = replayer.set_target(first_box, stamp)
             if reason:
                 raise BagError(f'target refused: {reason}')
             initialised = True
@@ -249,6 +260,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--storage', choices=sorted(STORAGES), default='sqlite3')
     p.add_argument('--timeout', type=float, default=5.0, help='lockstep: seconds to wait for an answer')
     p.add_argument('--startup-timeout', type=float, default=30.0)
+    p.add_argument('--init-box', type=float, nargs=4, metavar=('X', 'Y', 'W', 'H'),
+                   help='with --init groundtruth: set this box on the first frame instead')
+    p.add_argument('--record-images', action='store_true', help='also write the frames as sent')
+    p.add_argument('--record-commands', default='', metavar='TOPIC',
+                   help='also record this JointState topic (e.g. /ptz_controller_node/cmd)')
     return p
 
 

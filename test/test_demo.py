@@ -1,0 +1,73 @@
+"""The README's demo, shortened: simulator, tracker and controller over DDS; outputs agree with the bag."""
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+from siamtpn_ros.bag_io import detection_box, read_messages, stamp_ns
+
+MODEL = ROOT / 'siamtpn_core' / 'data' / 'siamtpn_demo.pt'
+
+
+@pytest.fixture(scope='module')
+def demo(tmp_path_factory, ros_env):
+    if not MODEL.is_file():
+        pytest.skip(f'the demo model {MODEL} is not in this checkout')
+    out = tmp_path_factory.mktemp('demo')
+    result = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'demo.py'), '--duration', '6', '--output',
+                             str(out)], env=ros_env, capture_output=True, text=True, timeout=400)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return out, result.stdout
+
+
+def test_demo_leaves_video_plot_summary_and_bag(demo) -> None:
+    out, stdout = demo
+    for stage in ('1/5', '2/5', '3/5', '4/5', '5/5'):
+        assert f'[demo {stage}]' in stdout
+    assert (out / 'tracking.mp4').stat().st_size > 10_000 or (out / 'tracking.gif').stat().st_size > 10_000
+    assert (out / 'run.png').stat().st_size > 10_000
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['frames_tracked'] >= 6 * 15 and summary['tracker_fps'] > 0
+
+
+def test_summary_agrees_with_the_recorded_bag(demo) -> None:
+    out, _ = demo
+    summary = json.loads((out / 'summary.json').read_text())
+    images, truth, detections, states = [], {}, {}, {}
+    topics = ['/camera/image_raw', '/groundtruth', '/tracker_node/detection', '/tracker_node/timing']
+    for topic, _, msg, _ in read_messages(str(out / 'run_bag'), topics):
+        if topic == '/camera/image_raw':
+            images.append(stamp_ns(msg))
+        elif topic == '/groundtruth':
+            truth[stamp_ns(msg)] = detection_box(msg) if len(msg.results) else None
+        elif topic == '/tracker_node/detection':
+            detections[stamp_ns(msg)] = detection_box(msg)
+        else:
+            states[stamp_ns(msg)] = {kv.key: kv.value for kv in msg.status[0].values}
+    assert summary['frames'] == len(images)
+    first = min(s for s, v in states.items() if v['state'] != 'IDLE')
+    tracked = [s for s in images if s >= first]
+    assert summary['frames_tracked'] == len(tracked)
+    assert summary['frames_lost'] == sum(1 for s in tracked if states.get(s, {}).get('state') == 'LOST')
+    ious = []
+    for stamp in tracked:
+        if truth.get(stamp) is None:
+            continue
+        gx, gy, gw, gh = truth[stamp]
+        if stamp not in detections:
+            ious.append(0.0)
+            continue
+        x, y, w, h = detections[stamp]
+        iw = max(0.0, min(x + w, gx + gw) - max(x, gx))
+        ih = max(0.0, min(y + h, gy + gh) - max(y, gy))
+        ious.append(iw * ih / (w * h + gw * gh - iw * ih))
+    assert summary['mean_iou'] == pytest.approx(float(np.mean(ious)), abs=1e-9)
+    centres = np.array([((b[0] + b[2] / 2 - 320) / 640, (b[1] + b[3] / 2 - 180) / 360)
+                        for s in tracked if (b := truth.get(s)) is not None])
+    assert summary['rms_centring_error'] == pytest.approx(math.sqrt(np.mean(np.sum(centres ** 2, axis=1))))
+    steps = [float(states[s]['total_ms']) for s in tracked if s in states]
+    assert summary['tracker_fps'] == pytest.approx(1000 / np.median(steps))
