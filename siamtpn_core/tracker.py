@@ -105,7 +105,9 @@ class Tracker:
         model = load_model(path)
         sizes = {'search_size': model.config.search_size, 'template_size': model.config.template_size}
         config = replace(TrackerConfig(), **{**sizes, **settings})
-        return cls(create_backend(backend, model, precision), config, model.config)
+        engine = create_backend(backend, model, precision, config.template_size, config.search_size,
+                                int(threads or torch.get_num_threads()))
+        return cls(engine, config, model.config)
 
     @property
     def state(self) -> TrackState:

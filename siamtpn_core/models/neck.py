@@ -1,4 +1,5 @@
 """TReFPN: the pooling-attention transformer that fuses P3 and P5 into P4."""
+import math
 from typing import List, Optional, Tuple
 
 import torch
@@ -24,7 +25,7 @@ class PoolingAttention(nn.Module):
 
     def _reduce(self, y: torch.Tensor) -> torch.Tensor:
         b, n, c = y.shape
-        side = int(round(n ** 0.5))
+        side = math.isqrt(int(n))  # int(): shapes are constants when traced for export
         fmap = y.transpose(1, 2).reshape(b, c, side, side)
         fmap = self.sr(self.avg(fmap))
         return self.act(self.norm(fmap.flatten(2).transpose(1, 2)))

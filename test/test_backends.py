@@ -1,0 +1,121 @@
+"""Fast backends (onnxruntime, openvino): official equivalence within their precision, cache, clear errors."""
+import builtins
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from conftest import SEQUENCES, require
+from siamtpn_core import load_model, SiamTPNError, Tracker
+from siamtpn_core.backends import create_backend
+from siamtpn_core.backends.onnx_export import exported_graphs
+
+FP32_BACKENDS = [('onnxruntime', 'fp32'), ('openvino', 'fp32')]
+
+
+def _softmax_score(logits: np.ndarray) -> np.ndarray:
+    z = logits - logits.max(axis=-1, keepdims=True)
+    e = np.exp(z)
+    return e[:, 1] / e.sum(axis=-1)
+
+
+@pytest.fixture(autouse=True)
+def _private_cache(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv('SIAMTPN_CACHE', str(tmp_path_factory.getbasetemp() / 'siamtpn_cache'))
+
+
+@pytest.fixture(scope='module')
+def reference_model(reference_checkpoint):
+    return load_model(str(reference_checkpoint))
+
+
+def _needs(backend: str) -> None:
+    pytest.importorskip({'onnxruntime': 'onnxruntime', 'openvino': 'openvino'}[backend])
+
+
+@pytest.mark.parametrize('backend, precision', FP32_BACKENDS)
+def test_fp32_backends_match_official_network_outputs(reference_dir, reference_model, backend, precision):
+    _needs(backend)
+    ref = np.load(reference_dir / 'network_io.npz')
+    engine = create_backend(backend, reference_model, precision, 80, 320, threads=1)
+    assert engine.precision == 'fp32'
+    engine.set_template(ref['template_crop_rgb'])
+    cls, box = engine.search(ref['search_crop_rgb'])
+    np.testing.assert_allclose(cls, ref['cls_logits'], atol=1e-4)
+    np.testing.assert_allclose(box, ref['box_ltrb'][0], atol=1e-4)
+
+
+def _run_trace(reference_dir, reference_checkpoint, backend, precision):
+    trace = json.loads((reference_dir / 'tracker_trace.json').read_text())
+    heads = np.load(reference_dir / 'tracker_head_outputs.npz')
+    frames = require(SEQUENCES / trace['sequence'] / 'img', f"sequence {trace['sequence']}")
+    tracker = Tracker.from_checkpoint(str(reference_checkpoint), backend=backend, precision=precision)
+    read = lambda name: cv2.cvtColor(cv2.imread(str(frames / name)), cv2.COLOR_BGR2RGB)  # noqa: E731
+    tracker.init(read('000001.jpg'), trace['init_bbox_xywh'])
+    raw, search = {}, tracker.backend.search
+    tracker.backend.search = lambda crop: raw.setdefault('out', search(crop))
+    score_error, state_error = 0.0, 0.0
+    for index, frame in enumerate(trace['frames']):
+        raw.clear()
+        result = tracker.track(read(frame['frame']), prior_xywh=frame['state_before'])
+        score = _softmax_score(raw['out'][0])
+        expected = _softmax_score(heads['cls_logits'][index])
+        score_error = max(score_error, float(np.abs(score - expected).max()))
+        state_error = max(state_error, float(np.abs(np.subtract(result.box_xywh, frame['state_after'])).max()))
+    return tracker, score_error, state_error
+
+
+@pytest.mark.parametrize('backend, precision', FP32_BACKENDS)
+def test_fp32_backends_reproduce_the_official_trace(reference_dir, reference_checkpoint, backend, precision):
+    _needs(backend)
+    _, score_error, state_error = _run_trace(reference_dir, reference_checkpoint, backend, precision)
+    assert score_error < 1e-4 and state_error < 0.01, (score_error, state_error)
+
+
+def test_bf16_score_map_error_on_the_official_trace(reference_dir, reference_checkpoint):
+    _needs('openvino')
+    tracker, score_error, _ = _run_trace(reference_dir, reference_checkpoint, 'openvino', 'bf16')
+    # bf16 where the CPU has it (then the score map stays close); fp32, reported as such, elsewhere.
+    assert tracker.backend.precision in ('bf16', 'fp32')
+    assert score_error < (0.05 if tracker.backend.precision == 'bf16' else 1e-4), score_error
+    assert tracker.settings()['precision'] == tracker.backend.precision
+
+
+def test_missing_optional_package_names_the_pip_package(project_checkpoint, monkeypatch):
+    real_import = builtins.__import__
+
+    def without_onnxruntime(name, *args, **kwargs):
+        if name == 'onnxruntime':
+            raise ImportError('No module named onnxruntime')
+        return real_import(name, *args, **kwargs)
+    monkeypatch.setattr(builtins, '__import__', without_onnxruntime)
+    with pytest.raises(SiamTPNError, match='pip install onnxruntime'):
+        Tracker.from_checkpoint(str(project_checkpoint), backend='onnxruntime')
+
+
+def test_unsupported_precisions_are_refused(project_checkpoint):
+    with pytest.raises(SiamTPNError, match="'onnxruntime' runs fp32"):
+        Tracker.from_checkpoint(str(project_checkpoint), backend='onnxruntime', precision='bf16')
+    with pytest.raises(SiamTPNError, match="'torch' runs fp32"):
+        Tracker.from_checkpoint(str(project_checkpoint), precision='int8')
+
+
+def test_stale_or_corrupt_cache_is_rebuilt(project_checkpoint, tmp_path, monkeypatch):
+    _needs('onnxruntime')
+    monkeypatch.setenv('SIAMTPN_CACHE', str(tmp_path))
+    model = load_model(str(project_checkpoint))
+    template, search, exported = exported_graphs(model, 80, 256)
+    assert exported
+    assert exported_graphs(model, 80, 256)[2] is False          # a valid entry is reused
+    with open(search, 'r+b') as handle:                        # corrupt the search graph
+        handle.seek(200)
+        handle.write(b'\0' * 64)
+    assert exported_graphs(model, 80, 256)[2] is True           # detected and rebuilt
+    meta = tmp_path / next(p.name for p in tmp_path.iterdir() if p.name.endswith('-s256')) / 'meta.json'
+    meta.write_text(meta.read_text().replace('"opset": 17', '"opset": 11'))   # stale key
+    assert exported_graphs(model, 80, 256)[2] is True
+    engine = create_backend('onnxruntime', model, 'fp32', 80, 256)
+    engine.set_template(np.zeros((80, 80, 3), np.uint8))
+    cls, box = engine.search(np.zeros((256, 256, 3), np.uint8))
+    assert cls.shape == (256, 2) and box.shape == (256, 4)
