@@ -62,7 +62,8 @@ def _run_trace(reference_dir, reference_checkpoint, backend, precision):
         score = _softmax_score(raw['out'][0])
         expected = _softmax_score(heads['cls_logits'][index])
         score_error = max(score_error, float(np.abs(score - expected).max()))
-        state_error = max(state_error, float(np.abs(np.subtract(result.box_xywh, frame['state_after'])).max()))
+        offset = np.abs(np.subtract(result.box_xywh, frame['state_after'])).max()
+        state_error = max(state_error, float(offset))
     return tracker, score_error, state_error
 
 
