@@ -1,0 +1,105 @@
+"""Per-frame `Tracker.track()` (crop, network, decode) for every backend and precision, against fp32 torch.
+
+Teacher forcing: every frame is searched from the previous frame's ground-truth box, so all backends see
+the same crops and their boxes can be compared frame by frame with the torch fp32 reference (whose
+network is the official one). Prints FPS, the speed-up over the reference, and the agreement: mean IoU of
+the boxes and the share of frames at IoU >= 0.95 (meaningful with trained weights), and the largest
+score-map error (what random weights can show).
+
+    .venv/bin/python scripts/benchmark_backends.py [--weights CKPT] [--sizes 320 256] [--threads 1 2]
+"""
+import argparse
+import pathlib
+import sys
+import time
+from typing import Dict, List, Tuple
+
+import numpy as np
+import torch
+
+from siamtpn_core import Tracker
+from siamtpn_core.evaluation.metrics import iou
+from siamtpn_core.sequences import list_frames, read_groundtruth, read_rgb
+from siamtpn_core.synthetic import ProceduralSequence
+
+SEQUENCES = pathlib.Path(__file__).resolve().parents[2] / 'shared' / 'data' / 'sequences'
+CONFIGS = [('torch', 'fp32'), ('onnxruntime', 'fp32'), ('openvino', 'fp32'), ('openvino', 'bf16')]
+
+
+def load_frames(per_sequence: int) -> List[Tuple[np.ndarray, List]]:
+    """(frames, boxes) of each shared sequence (first frames), or one procedural sequence."""
+    if SEQUENCES.is_dir():
+        out = []
+        for folder in sorted(p for p in SEQUENCES.iterdir() if (p / 'groundtruth.txt').is_file()):
+            boxes = read_groundtruth(folder / 'groundtruth.txt')[:per_sequence]
+            frames = [read_rgb(p) for p in list_frames(folder)[:len(boxes)]]
+            out.append((frames, boxes))
+        return out
+    sequence = ProceduralSequence(3, length=per_sequence, size=(720, 1280))
+    frames = [sequence.frame(i) for i in range(per_sequence)]
+    return [([f.image for f in frames], [tuple(f.box_xywh) if f.visible else None for f in frames])]
+
+
+def run(weights: str, backend: str, precision: str, size: int, threads: int, data) -> Dict[str, object]:
+    tracker = Tracker.from_checkpoint(weights, backend=backend, precision=precision, threads=threads,
+                                      search_size=size)
+    times, boxes, scores = [], [], []
+    search = tracker.backend.search
+    raw: Dict[str, np.ndarray] = {}
+    tracker.backend.search = lambda crop: raw.setdefault('out', search(crop))
+    for frames, truth in data:
+        tracker.init(frames[0], truth[0])
+        for index in range(1, len(frames)):
+            prior = truth[index - 1]
+            if prior is None:
+                continue
+            raw.clear()
+            start = time.perf_counter()
+            result = tracker.track(frames[index], prior_xywh=prior)
+            times.append(time.perf_counter() - start)
+            boxes.append(result.box_xywh)
+            logits = raw['out'][0]
+            z = np.exp(logits - logits.max(axis=1, keepdims=True))
+            scores.append(z[:, 1] / z.sum(axis=1))
+    return {'backend': backend, 'precision': tracker.backend.precision, 'times': np.asarray(times),
+            'boxes': np.asarray(boxes), 'scores': scores}
+
+
+def main() -> int:
+    """Run every configuration and print the table."""
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--weights', default=str(pathlib.Path(__file__).resolve().parents[1] / 'siamtpn_core'
+                                                 / 'data' / 'siamtpn_demo.pt'))
+    parser.add_argument('--sizes', type=int, nargs='+', default=[320, 256])
+    parser.add_argument('--threads', type=int, nargs='+', default=[1, 2])
+    parser.add_argument('--frames', type=int, default=40, help='frames per sequence')
+    args = parser.parse_args()
+    data = load_frames(args.frames)
+    print(f'weights {args.weights}; {sum(len(f) - 1 for f, _ in data)} frames; torch {torch.__version__}')
+    print(f'{"size":>4} {"thr":>3} {"backend":>12} {"prec":>5} {"ms p50":>7} {"FPS":>6} {"x ref":>6} '
+          f'{"mean IoU":>8} {"IoU>=.95":>8} {"max score err":>13}')
+    for size in args.sizes:
+        for threads in args.threads:
+            reference = None
+            for backend, precision in CONFIGS:
+                try:
+                    r = run(args.weights, backend, precision, size, threads, data)
+                except Exception as exc:  # a backend missing here is reported, not fatal
+                    print(f'{size:4d} {threads:3d} {backend:>12} {precision:>5}  unavailable: {exc}')
+                    continue
+                reference = reference or r
+                p50 = float(np.median(r['times'])) * 1e3
+                overlap = iou(r['boxes'], reference['boxes'])
+                score_error = max(float(np.abs(a - b).max())
+                                  for a, b in zip(r['scores'], reference['scores']))
+                ref_p50 = float(np.median(reference['times'])) * 1e3
+                print(f'{size:4d} {threads:3d} {backend:>12} {r["precision"]:>5} {p50:7.1f} '
+                      f'{1000 / p50:6.1f} '
+                      f'{ref_p50 / p50:6.2f} {overlap.mean():8.3f} {(overlap >= 0.95).mean():8.3f} '
+                      f'{score_error:13.4f}', flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
