@@ -138,6 +138,8 @@ def main(args: Optional[List[str]] = None) -> int:
     """Entry point of `ros2 run siamtpn_ros ptz_sim_node`."""
     argv = sys.argv if args is None else args
     if '--help' in argv or '-h' in argv:
+        print('usage: ptz_sim_node --ros-args [-p seed:=7] [-p target_speed:=1.0] '
+              '[-r cmd:=/ptz_controller_node/cmd]')
         print(__doc__)
         print('parameters: ' + ', '.join(DEFAULTS))
         return 0

@@ -9,7 +9,9 @@ import pytest
 
 from conftest import EXECUTABLES, ROOT, SHARED, VENV
 
-EXPECTED_EXECUTABLES = ('tracker_node', 'ptz_controller_node', 'track_sequence')
+EXPECTED_EXECUTABLES = ('tracker_node', 'ptz_controller_node', 'ptz_sim_node', 'track_sequence', 'train',
+                        'seq2bag',
+                        'bag_replay', 'evaluate', 'compare_trackers')
 
 
 @pytest.mark.parametrize('name', EXPECTED_EXECUTABLES)
@@ -52,12 +54,16 @@ def test_vision_msgs_type_hashes_match_jazzy() -> None:
         assert json.loads(shared_copy.read_text())['hashes'] == expected
 
 
-def test_launch_file_starts_both_nodes_with_installed_configs() -> None:
-    """Without the launch package (no wheel here) the file is checked statically."""
-    launch_file = VENV / 'share' / 'siamtpn_ros' / 'launch' / 'siamtpn.launch.py'
+@pytest.mark.parametrize('name, nodes', [('siamtpn.launch.py', {'tracker_node', 'ptz_controller_node'}),
+                                         ('ptz_sim.launch.py', {'ptz_sim_node', 'tracker_node',
+                                                                'ptz_controller_node'})])
+def test_launch_files_start_installed_nodes_with_installed_configs(name, nodes) -> None:
+    """Without the launch package (no wheel here) the files are checked statically."""
+    launch_file = VENV / 'share' / 'siamtpn_ros' / 'launch' / name
     tree = ast.parse(launch_file.read_text())
     strings = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)}
-    assert {'tracker_node', 'ptz_controller_node', 'tracker.yaml', 'ptz.yaml'} <= strings
+    assert nodes | {'tracker.yaml', 'ptz.yaml'} <= strings
+    assert all((EXECUTABLES / node).is_file() for node in nodes)
     try:  # (the repo's own launch/ folder is a namespace package named `launch`: import a submodule)
         from launch.launch_description_sources import PythonLaunchDescriptionSource
     except ImportError:

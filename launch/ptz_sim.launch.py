@@ -1,0 +1,34 @@
+"""The closed loop without hardware: ptz_sim_node as the camera, tracker_node, ptz_controller_node.
+
+    ros2 launch siamtpn_ros ptz_sim.launch.py [weights:=/path/ckpt] [seed:=7] [target_speed:=1.0]
+Then pick the target: ros2 param set /tracker_node target_box "[x, y, w, h]".
+"""
+import os
+
+import siamtpn_core
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+DEMO_MODEL = os.path.join(os.path.dirname(siamtpn_core.__file__), 'data', 'siamtpn_demo.pt')
+
+
+def generate_launch_description() -> LaunchDescription:
+    config = os.path.join(get_package_share_directory('siamtpn_ros'), 'config')
+    return LaunchDescription([
+        DeclareLaunchArgument('weights', default_value=DEMO_MODEL, description='SiamTPN checkpoint'),
+        DeclareLaunchArgument('seed', default_value='7'),
+        DeclareLaunchArgument('target_speed', default_value='1.0'),
+        Node(package='siamtpn_ros', executable='ptz_sim_node', name='ptz_sim_node', output='screen',
+             parameters=[{'seed': LaunchConfiguration('seed'),
+                          'target_speed': LaunchConfiguration('target_speed')}],
+             remappings=[('cmd', '/ptz_controller_node/cmd')]),
+        Node(package='siamtpn_ros', executable='tracker_node', name='tracker_node', output='screen',
+             parameters=[os.path.join(config, 'tracker.yaml'), {'weights': LaunchConfiguration('weights')}],
+             remappings=[('image', '/camera/image_raw')]),
+        Node(package='siamtpn_ros', executable='ptz_controller_node', name='ptz_controller_node',
+             output='screen', parameters=[os.path.join(config, 'ptz.yaml')],
+             remappings=[('detection', '/tracker_node/detection'), ('camera_info', '/camera/camera_info')]),
+    ])
