@@ -36,6 +36,27 @@ def load_sequence(folder: pathlib.Path):
     return frames, np.asarray([b if b is not None else (np.nan,) * 4 for b in boxes], dtype=np.float64)
 
 
+def write_procedural_sequences(folder: pathlib.Path, count: int, length: int = 150,
+                               first_seed: int = 10_000_000) -> List[pathlib.Path]:
+    """Held-out procedural sequences (seeds far from any training draw) as OTB-style folders."""
+    import cv2
+    from ..synthetic import ProceduralSequence
+    out = []
+    for index in range(count):
+        sequence = ProceduralSequence(first_seed + index, length=length, size=(360, 480))
+        target = folder / f'procedural_{first_seed + index}'
+        (target / 'img').mkdir(parents=True, exist_ok=True)
+        lines = []
+        for frame_index in range(length):
+            frame = sequence.frame(frame_index)
+            cv2.imwrite(str(target / 'img' / f'{frame_index + 1:06d}.jpg'),
+                        cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 95])
+            lines.append(','.join(f'{v:.2f}' for v in frame.box_xywh) if frame.visible else 'NaN,NaN,NaN,NaN')
+        (target / 'groundtruth.txt').write_text('\n'.join(lines) + '\n')
+        out.append(target)
+    return out
+
+
 def compare(sequence_dirs: Sequence[pathlib.Path], trackers: Sequence[str], weights: str, nanotrack_dir: str,
             output: str) -> List[Dict[str, object]]:
     """Run every tracker on every sequence; write reports; returns the overall rows."""
@@ -91,18 +112,25 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of `compare_trackers`."""
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('--sequences', required=True, help='a folder of sequence folders, or one sequence')
+    parser.add_argument('--sequences', help='a folder of sequence folders, or one sequence')
+    parser.add_argument('--procedural', type=int, default=0, metavar='N',
+                        help='instead, N held-out procedural sequences (written under --output)')
     parser.add_argument('--weights', default='', help='SiamTPN checkpoint (default: the shipped demo model)')
     parser.add_argument('--trackers', default=DEFAULT_TRACKERS)
     parser.add_argument('--nanotrack-dir', default='', help='folder with the NanoTrack v2 ONNX files')
     parser.add_argument('--output', default='output/peers')
     args = parser.parse_args(argv)
-    root = pathlib.Path(args.sequences)
-    folders = [root] if (root / 'groundtruth.txt').is_file() else \
-        sorted(p for p in root.iterdir() if (p / 'groundtruth.txt').is_file()) if root.is_dir() else []
-    if not folders:
-        print(f'compare_trackers: no sequence folders (with groundtruth.txt) in {root}', file=sys.stderr)
-        return 2
+    if args.procedural:
+        folders = write_procedural_sequences(pathlib.Path(args.output) / 'sequences', args.procedural)
+    elif args.sequences:
+        root = pathlib.Path(args.sequences)
+        folders = [root] if (root / 'groundtruth.txt').is_file() else \
+            sorted(p for p in root.iterdir() if (p / 'groundtruth.txt').is_file()) if root.is_dir() else []
+        if not folders:
+            print(f'compare_trackers: no sequence folders (with groundtruth.txt) in {root}', file=sys.stderr)
+            return 2
+    else:
+        parser.error('give --sequences or --procedural N')
     weights = args.weights or _demo_model()
     os.makedirs(args.output, exist_ok=True)
     try:
