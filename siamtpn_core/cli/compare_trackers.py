@@ -41,10 +41,13 @@ def write_procedural_sequences(folder: pathlib.Path, count: int, length: int = 1
     """Held-out procedural sequences (seeds far from any training draw) as OTB-style folders."""
     import cv2
     from ..synthetic import ProceduralSequence
-    out = []
-    for index in range(count):
-        sequence = ProceduralSequence(first_seed + index, length=length, size=(360, 480))
-        target = folder / f'procedural_{first_seed + index}'
+    out, seed = [], first_seed
+    while len(out) < count:
+        sequence = ProceduralSequence(seed, length=length, size=(360, 480))
+        seed += 1
+        if not sequence.frame(0).visible:
+            continue  # OPE starts from a visible target
+        target = folder / f'procedural_{seed - 1}'
         (target / 'img').mkdir(parents=True, exist_ok=True)
         lines = []
         for frame_index in range(length):
