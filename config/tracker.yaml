@@ -12,6 +12,7 @@ tracker_node:
     hanning_factor: 0.01
     score_threshold: 0.3      # below: no detection published for that frame
     lost_after_frames: 5      # weak frames in a row before the state turns LOST
+    crop: official            # or warp: one affine warp (faster; within a grey level of the official crop)
     max_frame_age_ms: 500.0   # drop frames older than this; 0 disables (bag replay with old stamps)
     compressed: false         # subscribe to image/compressed (jpeg, png) instead of image
     image_reliability: best_effort

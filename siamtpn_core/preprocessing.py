@@ -44,3 +44,27 @@ def sample_target(image: np.ndarray, box_xywh: Sequence[float], factor: float, o
         padded = cv2.copyMakeBorder(inner, top, bottom, left, right, cv2.BORDER_CONSTANT, value=0)
         patch = cv2.resize(padded, (output_size, output_size))
     return Crop(patch, output_size / side)
+
+
+def sample_target_warp(image: np.ndarray, box_xywh: Sequence[float], factor: float, output_size: int) -> Crop:
+    """The same crop as `sample_target` in one affine warp (no slice, pad and resize copies).
+
+    Keeps the official edge quirk (the last column/row is black whenever the crop reaches it) by
+    warping from a view without it. Interpolation weights differ slightly from cv2.resize (OpenCV's
+    warp uses 5-bit weights), so pixels may differ by a grey level: close, not bit-identical.
+    """
+    x, y, w, h = box_xywh
+    side = crop_side(box_xywh, factor)
+    if side < 1:
+        raise ValueError('box too small to crop')
+    x1 = round(x + 0.5 * w - side * 0.5)
+    y1 = round(y + 0.5 * h - side * 0.5)
+    height, width = image.shape[:2]
+    source = image[:height - 1 if y1 + side >= height else height, :width - 1 if x1 + side >= width else width]
+    scale = side / output_size
+    # Destination pixel u samples source x = scale * (u + 0.5) - 0.5 + x1, as cv2.resize does.
+    matrix = np.array([[scale, 0.0, x1 + 0.5 * scale - 0.5], [0.0, scale, y1 + 0.5 * scale - 0.5]])
+    patch = cv2.warpAffine(source, matrix, (output_size, output_size),
+                           flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_CONSTANT,
+                           borderValue=0)
+    return Crop(patch, output_size / side)

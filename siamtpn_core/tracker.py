@@ -9,10 +9,10 @@ import torch
 
 from .backends import InferenceBackend, create_backend
 from .checkpoint import check_state_dict, load_state_dict
-from .errors import NotInitializedError
+from .errors import NotInitializedError, SiamTPNError
 from .models.config import SiamTPNConfig
 from .models.siamtpn import SiamTPN
-from .preprocessing import sample_target
+from .preprocessing import sample_target, sample_target_warp
 from .validation import check_box, check_image
 
 
@@ -28,6 +28,7 @@ class TrackerConfig:
     min_side: float = 10.0
     score_threshold: float = 0.3
     lost_after_frames: int = 5
+    crop: str = 'official'   # or 'warp': one affine warp, faster, within a grey level of 'official'
 
 
 class TrackState(enum.Enum):
@@ -46,6 +47,9 @@ class TrackResult:
     score: float
     state: TrackState
     recovered: bool = False
+
+
+CROPPERS = {'official': sample_target, 'warp': sample_target_warp}
 
 
 def hanning_window(size: int) -> np.ndarray:
@@ -87,6 +91,9 @@ class Tracker:
         self.backend = backend
         self.config = config
         self.network_config = network_config or SiamTPNConfig()
+        if config.crop not in CROPPERS:
+            raise SiamTPNError(f"crop must be one of {', '.join(CROPPERS)}, not {config.crop!r}")
+        self._crop = CROPPERS[config.crop]
         grid = self.network_config.feature_size(config.search_size)
         self._window = hanning_window(grid)
         self._state: Optional[Tuple[float, float, float, float]] = None
@@ -124,7 +131,7 @@ class Tracker:
         image = check_image(image)
         box = check_box(box_xywh, image.shape[:2])
         c = self.config
-        crop = sample_target(image, box, c.template_factor, c.template_size)
+        crop = self._crop(image, box, c.template_factor, c.template_size)
         self.backend.set_template(crop.patch)
         self._state = box
         self._status = TrackState.TRACKING
@@ -144,7 +151,7 @@ class Tracker:
         height, width = image.shape[:2]
         prior = self._state if prior_xywh is None else check_box(prior_xywh, (height, width))
         c = self.config
-        crop = sample_target(image, prior, c.search_factor, c.search_size)
+        crop = self._crop(image, prior, c.search_factor, c.search_size)
         cls_logits, box_ltrb = self.backend.search(crop.patch)
         box, score = decode_best_box(cls_logits, box_ltrb, self._window, c.hanning_factor)
         box_xywh = self._map_back(box, crop.resize_factor, prior)

@@ -95,7 +95,7 @@ class TrackerNode(Node):
                                '(-p weights:=/path/to/checkpoint.pth.tar)')
         settings = {k: self._param(k) for k in ('search_size', 'template_size', 'search_factor',
                                                 'template_factor', 'hanning_factor', 'score_threshold',
-                                                'lost_after_frames')}
+                                                'lost_after_frames', 'crop')}
         settings = {k: v for k, v in settings.items() if not (k.endswith('_size') and v == 0)}
         try:
             return Tracker.from_checkpoint(weights, backend=self._param('backend'),

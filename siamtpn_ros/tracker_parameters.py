@@ -18,6 +18,7 @@ DEFAULTS: Dict[str, Tuple[Any, str]] = {
     'hanning_factor': (0.01, 'weight of the cosine window on the score map'),
     'score_threshold': (0.3, 'confidence below which a frame is weak (no detection published)'),
     'lost_after_frames': (5, 'weak frames in a row before the state turns LOST'),
+    'crop': ('official', 'official (exact crop) or warp (one affine warp, faster, within a grey level)'),
     'max_frame_age_ms': (500.0, 'frames older than this (now - stamp) are dropped; 0 disables'),
     'compressed': (False, 'subscribe to image/compressed instead of image'),
     'image_reliability': ('best_effort', 'image QoS reliability: best_effort or reliable'),
@@ -25,7 +26,7 @@ DEFAULTS: Dict[str, Tuple[Any, str]] = {
     'class_id': ('target', 'class_id of the published hypothesis'),
 }
 # Changing these needs a new network or subscription: refused at run time.
-RESTART_ONLY = ('weights', 'backend', 'precision', 'threads', 'search_size', 'template_size',
+RESTART_ONLY = ('weights', 'backend', 'precision', 'threads', 'search_size', 'template_size', 'crop',
                 'search_factor', 'template_factor', 'hanning_factor', 'compressed', 'image_reliability')
 
 _CHECKS: Dict[str, Tuple[Callable[[Any], bool], str]] = {
@@ -39,6 +40,7 @@ _CHECKS: Dict[str, Tuple[Callable[[Any], bool], str]] = {
     'lost_after_frames': (lambda v: v >= 1, 'must be >= 1'),
     'max_frame_age_ms': (lambda v: v >= 0, 'must be >= 0'),
     'image_reliability': (lambda v: v in ('best_effort', 'reliable'), "must be 'best_effort' or 'reliable'"),
+    'crop': (lambda v: v in ('official', 'warp'), "must be 'official' or 'warp'"),
 }
 
 

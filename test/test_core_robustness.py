@@ -3,6 +3,7 @@ import os
 import pathlib
 import zipfile
 
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -150,3 +151,25 @@ def test_lost_after_weak_frames_and_recovery(project_checkpoint) -> None:
     tracker.config = type(tracker.config)(score_threshold=0.0, lost_after_frames=2)
     result = tracker.track(IMAGE)
     assert result.state is TrackState.TRACKING and result.recovered
+
+
+def test_warp_crop_is_close_to_the_official_crop_and_keeps_its_edge_quirk() -> None:
+    from siamtpn_core.preprocessing import sample_target, sample_target_warp
+    rng = np.random.default_rng(5)
+    image = cv2.GaussianBlur(rng.integers(0, 256, (240, 320, 3), dtype=np.uint8), (7, 7), 0)
+    for box in [(100, 80, 40, 30), (290, 210, 25, 25), (-10, -5, 30, 30), (20, 20, 200, 150)]:
+        official, warped = sample_target(image, box, 5.0, 256), sample_target_warp(image, box, 5.0, 256)
+        assert warped.resize_factor == official.resize_factor
+        difference = np.abs(official.patch.astype(int) - warped.patch.astype(int))
+        assert difference.mean() < 0.5, (box, difference.mean())
+    # The crop reaches the right/bottom edge: the image's last column/row is black in both.
+    image[:, -1] = 255
+    image[-1, :] = 255
+    box = (300, 220, 20, 20)
+    for crop in (sample_target(image, box, 2.0, 40), sample_target_warp(image, box, 2.0, 40)):
+        assert crop.patch[:, -12:].max() < 200 and crop.patch[-12:, :].max() < 200
+
+
+def test_unknown_crop_method_is_refused(project_checkpoint) -> None:
+    with pytest.raises(ValueError, match='crop must be one of official, warp'):
+        Tracker.from_checkpoint(str(project_checkpoint), crop='nearest')
