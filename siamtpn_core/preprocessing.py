@@ -47,7 +47,7 @@ def sample_target(image: np.ndarray, box_xywh: Sequence[float], factor: float, o
 
 
 def sample_target_warp(image: np.ndarray, box_xywh: Sequence[float], factor: float, output_size: int) -> Crop:
-    """The same crop as `sample_target` in one affine warp (no slice, pad and resize copies).
+    """Crop as `sample_target` does, in one affine warp (no slice, pad and resize copies).
 
     Keeps the official edge quirk (the last column/row is black whenever the crop reaches it) by
     warping from a view without it. Interpolation weights differ slightly from cv2.resize (OpenCV's
@@ -60,7 +60,9 @@ def sample_target_warp(image: np.ndarray, box_xywh: Sequence[float], factor: flo
     x1 = round(x + 0.5 * w - side * 0.5)
     y1 = round(y + 0.5 * h - side * 0.5)
     height, width = image.shape[:2]
-    source = image[:height - 1 if y1 + side >= height else height, :width - 1 if x1 + side >= width else width]
+    rows = height - 1 if y1 + side >= height else height
+    columns = width - 1 if x1 + side >= width else width
+    source = image[:rows, :columns]
     scale = side / output_size
     # Destination pixel u samples source x = scale * (u + 0.5) - 0.5 + x1, as cv2.resize does.
     matrix = np.array([[scale, 0.0, x1 + 0.5 * scale - 0.5], [0.0, scale, y1 + 0.5 * scale - 0.5]])
