@@ -40,7 +40,14 @@ def build_parser() -> argparse.ArgumentParser:
                         'repeat to mix (default: procedural:1)')
     p.add_argument('--output', required=True, help='run folder: checkpoints, train_log.csv, loss.png')
     p.add_argument('--model', choices=sorted(PRESETS), default='official', help='network configuration')
-    p.add_argument('--search-size', type=int, help='override the configuration\'s search crop size')
+    p.add_argument('--search-size', type=int, help="override the configuration's search crop size")
+    p.add_argument('--template-size', type=int, help='override the template crop size')
+    p.add_argument('--width', type=int, help='override the neck width C (a multiple of --heads)')
+    p.add_argument('--heads', type=int, help='override the attention heads')
+    p.add_argument('--neck-blocks', type=int, help='override the number of fusion blocks')
+    p.add_argument('--head-channels', type=int, help='override the correlation head width')
+    p.add_argument('--stage-channels', type=int, nargs=4, metavar=('STEM', 'C2', 'C3', 'C4'),
+                   help='override the ShuffleNetV2 widths (0.5x: 24 48 96 192; 1.0x: 24 116 232 464)')
     for name in ('epochs', 'lr_drop_epoch', 'pairs_per_epoch', 'batch_size', 'seed', 'workers', 'threads',
                  'log_every'):
         p.add_argument('--' + name.replace('_', '-'), type=int, default=getattr(defaults, name))
@@ -59,9 +66,14 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of the `train` executable."""
     args = build_parser().parse_args(argv)
-    model = PRESETS[args.model]
-    if args.search_size:
-        model = replace(model, search_size=args.search_size)
+    names = ('search_size', 'template_size', 'width', 'heads', 'neck_blocks', 'head_channels')
+    overrides = {name: getattr(args, name) for name in names if getattr(args, name)}
+    if args.stage_channels:
+        overrides['stage_channels'] = tuple(args.stage_channels)
+    model = replace(PRESETS[args.model], **overrides)
+    if model.width % model.heads:
+        print(f'train: width {model.width} is not a multiple of heads {model.heads}', file=sys.stderr)
+        return 2
     settings = TrainSettings(
         output_dir=args.output, epochs=args.epochs, lr_drop_epoch=args.lr_drop_epoch,
         pairs_per_epoch=args.pairs_per_epoch, batch_size=args.batch_size, lr=args.lr,
