@@ -93,6 +93,9 @@ class TrackerNode(Node):
         if not weights:
             raise SiamTPNError("parameter 'weights' is empty: give the checkpoint path "
                                '(-p weights:=/path/to/checkpoint.pth.tar)')
+        reason = params.check_backend(self._param('backend'), self._param('precision'))
+        if reason:
+            raise SiamTPNError(f'parameter {reason}')
         settings = {k: self._param(k) for k in ('search_size', 'template_size', 'search_factor',
                                                 'template_factor', 'hanning_factor', 'score_threshold',
                                                 'lost_after_frames', 'crop')}

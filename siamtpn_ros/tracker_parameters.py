@@ -53,6 +53,16 @@ def declare(node) -> None:
         dynamic_typing=True))
 
 
+def check_backend(backend: str, precision: str) -> Optional[str]:
+    """Reason why the backend / precision pair cannot run, or None."""
+    from siamtpn_core.backends import PRECISIONS
+    if backend not in PRECISIONS:
+        return f"backend={backend!r} refused: use one of {', '.join(sorted(PRECISIONS))}"
+    if precision not in PRECISIONS[backend]:
+        return f"precision={precision!r} refused: backend {backend} runs {' or '.join(PRECISIONS[backend])}"
+    return None
+
+
 def check_value(name: str, value: Any) -> Optional[str]:
     """Reason why `value` is not acceptable for `name`, or None when it is."""
     check = _CHECKS.get(name)

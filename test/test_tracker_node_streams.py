@@ -99,3 +99,29 @@ def test_corrupt_weights_exit_non_zero(ros_env, tmp_path):
     process = start_node('tracker_node', ros_env, {'weights': str(bad)})
     output, _ = process.communicate(timeout=60)
     assert process.returncode != 0 and str(bad) in output
+
+
+@pytest.mark.parametrize('backend, precision, message', [
+    ('tensorrt', 'fp32', "backend='tensorrt' refused"),
+    ('onnxruntime', 'bf16', "precision='bf16' refused: backend onnxruntime runs fp32")])
+def test_unusable_backend_or_precision_exit_non_zero(ros_env, project_checkpoint, backend, precision,
+                                                     message):
+    parameters = {'weights': str(project_checkpoint), 'backend': backend, 'precision': precision}
+    process = start_node('tracker_node', ros_env, parameters)
+    output, _ = process.communicate(timeout=60)
+    assert process.returncode != 0 and message in output
+
+
+def test_openvino_backend_runs_in_the_node_and_timing_says_so(ros_env, project_checkpoint):
+    pytest.importorskip('openvino')
+    node = TrackerUnderTest(ros_env, project_checkpoint, backend='openvino')
+    try:
+        frames, boxes = moving_square_sequence(3)
+        node.publish(encode(frames[0], 'rgb8'))
+        ok, reason = node.set_target(list(boxes[0]))
+        assert ok, reason
+        timing = node.publish(encode(frames[1], 'rgb8'))
+        assert timing['backend'] == 'openvino' and timing['precision'] == 'fp32'
+        assert timing['state'] == 'TRACKING'
+    finally:
+        node.close()
