@@ -18,6 +18,7 @@ from typing import Dict, List
 
 import numpy as np
 import rclpy
+from rclpy.signals import SignalHandlerOptions
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import SetParameters
@@ -65,7 +66,7 @@ class Driver:
     """Publishes frames at a rate and records when each frame's detection arrives."""
 
     def __init__(self) -> None:
-        rclpy.init()
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # Ctrl-C: KeyboardInterrupt
         self.node = rclpy.create_node('latency_benchmark')
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.sent: Dict[int, float] = {}

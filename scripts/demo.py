@@ -11,11 +11,13 @@ import argparse
 import json
 import os
 import shutil
+import signal
 import sys
 import time
 from typing import Dict, List, Optional
 
 import rclpy
+from rclpy.signals import SignalHandlerOptions
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import SetParameters
@@ -52,7 +54,8 @@ class Operator:
 
     def __init__(self, writer: BagWriter) -> None:
         self.context = rclpy.Context()
-        rclpy.init(context=self.context)
+        # Ctrl-C raises KeyboardInterrupt here (no rclpy handler), so bags are closed properly.
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node('demo_operator', context=self.context)
         self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -71,9 +74,13 @@ class Operator:
                 self.timings += 1
         return record
 
+    interrupted = False  # set on Ctrl-C (rclpy's waits would swallow a KeyboardInterrupt)
+
     def spin_until(self, condition, timeout: float) -> bool:
         deadline = time.monotonic() + timeout
         while not condition():
+            if Operator.interrupted:
+                raise KeyboardInterrupt
             if time.monotonic() > deadline:
                 return False
             self.executor.spin_once(timeout_sec=0.02)
@@ -212,6 +219,7 @@ def main() -> int:
         print(f'demo: no model at {args.weights or "siamtpn_core/data/siamtpn_demo.pt"}', file=sys.stderr)
         return 2
     env = isolated_ros_environment()
+    signal.signal(signal.SIGINT, lambda *_: setattr(Operator, 'interrupted', True))
     bag = os.path.join(args.output, 'run_bag')
     if os.path.exists(bag):
         shutil.rmtree(bag)

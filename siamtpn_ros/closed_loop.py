@@ -11,6 +11,7 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 import rclpy
+from rclpy.signals import SignalHandlerOptions
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image, JointState
@@ -54,7 +55,8 @@ class Recorder:
     def __init__(self, recording: Recording, relay: bool, keep_images: bool = False) -> None:
         self.recording = recording
         self.context = rclpy.Context()
-        rclpy.init(context=self.context)
+        # Ctrl-C raises KeyboardInterrupt here (no rclpy handler), so bags are closed properly.
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node('closed_loop_recorder', context=self.context)
         self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)

@@ -11,11 +11,13 @@ holds the node's ~/detection and ~/timing, the ground truth re-stamped to match,
 set (on <node>/init). Run the node with `-r image:=/camera/image_raw` (the recorded topic).
 """
 import argparse
+import signal
 import sys
 import time
 from typing import Dict, List, Optional, Sequence
 
 import rclpy
+from rclpy.signals import SignalHandlerOptions
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import SetParameters
@@ -93,7 +95,8 @@ class Replayer:
     def __init__(self, node_name: str, image_topic: str, writer: BagWriter, record_images: bool = False,
                  record_commands: str = '') -> None:
         self.context = rclpy.Context()
-        rclpy.init(context=self.context)
+        # Ctrl-C raises KeyboardInterrupt here (no rclpy handler), so bags are closed properly.
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node('bag_replay', context=self.context)
         self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -124,9 +127,13 @@ class Replayer:
         self.writer.write_raw(f'/{self.node_name}/timing', DIAGNOSTICS, raw, time.time_ns())
         self.answered.add(_ns(deserialize_message(raw, DiagnosticArray).header.stamp))
 
+    interrupted = False  # set by the SIGINT handler main() installs
+
     def spin_until(self, condition, timeout: float) -> bool:
         deadline = time.monotonic() + timeout
         while not condition():
+            if Replayer.interrupted:
+                raise KeyboardInterrupt
             if time.monotonic() > deadline:
                 return False
             self.executor.spin_once(timeout_sec=0.01)
@@ -275,6 +282,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if args.rate <= 0:
         print('bag_replay: --rate must be > 0', file=sys.stderr)
         return 2
+    # rclpy's waits swallow a plain KeyboardInterrupt: note Ctrl-C and stop at the next spin instead.
+    signal.signal(signal.SIGINT, lambda *_: setattr(Replayer, 'interrupted', True))
     try:
         counts = replay(args)
     except BagError as exc:
