@@ -219,7 +219,10 @@ def main() -> int:
         print(f'demo: no model at {args.weights or "siamtpn_core/data/siamtpn_demo.pt"}', file=sys.stderr)
         return 2
     env = isolated_ros_environment()
-    signal.signal(signal.SIGINT, lambda *_: setattr(Operator, 'interrupted', True))
+
+    def interrupt(*_) -> None:
+        Operator.interrupted = bag_replay.Replayer.interrupted = True
+    signal.signal(signal.SIGINT, interrupt)
     bag = os.path.join(args.output, 'run_bag')
     if os.path.exists(bag):
         shutil.rmtree(bag)
