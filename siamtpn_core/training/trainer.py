@@ -239,6 +239,7 @@ def load_backbone_weights(model: SiamTPN, path: str) -> None:
 def export_model(checkpoint: str, path: str) -> None:
     """Write a training checkpoint's weights as a deployable siamtpn_ros checkpoint."""
     state = torch.load(checkpoint, map_location='cpu', weights_only=True)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     save_checkpoint(path, state['net'], state['siamtpn_config'], epoch=state['epoch'])
 
 
