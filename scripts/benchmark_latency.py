@@ -11,6 +11,7 @@ import argparse
 import os
 import pathlib
 import statistics
+import struct
 import sys
 import tempfile
 import time
@@ -24,6 +25,7 @@ from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Image
 from vision_msgs.msg import Detection2D
 
@@ -89,11 +91,18 @@ class Driver:
         while time.monotonic() < end:
             rclpy.spin_once(self.node, timeout_sec=max(0.0, end - time.monotonic()))
 
-    def publish(self, bgr_bytes: bytes, height: int, width: int) -> None:
-        msg = Image(height=height, width=width, encoding='bgr8', step=width * 3, data=bgr_bytes)
-        msg.header.stamp = self.node.get_clock().now().to_msg()
-        self.sent[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = time.perf_counter()
-        self.publisher.publish(msg)
+    def publish(self, serialized: bytes, height: int, width: int) -> None:
+        """Publish a pre-serialised frame with a fresh stamp patched in, as cheaply as a camera driver.
+
+        (Building and serialising a 1280x720 Image in Python costs ~50 ms, which would load the
+        machine more than the node under test.) CDR: 4-byte encapsulation, then stamp sec, nanosec.
+        """
+        now = self.node.get_clock().now().nanoseconds
+        sec, nanosec = divmod(now, 1_000_000_000)
+        frame = bytearray(serialized)
+        frame[4:12] = struct.pack('<iI', sec, nanosec)
+        self.sent[now] = time.perf_counter()
+        self.publisher.publish(bytes(frame))
 
     def set_target(self, box) -> str:
         client = self.node.create_client(SetParameters, '/tracker_node/set_parameters')
@@ -126,7 +135,9 @@ class Driver:
         tracked = [t for t in self.timings if t['state'] != 'IDLE']
         dropped = int(tracked[-1]['dropped_frames']) - int(tracked[0]['dropped_frames']) if tracked else 0
         return {'rate': rate, 'published': count, 'processed': len(tracked), 'dropped': dropped,
-                'latency': list(self.latency), 'step': [float(t['total_ms']) for t in tracked]}
+                'latency': list(self.latency), 'step': [float(t['total_ms']) for t in tracked],
+                'pre': [float(t['preprocess_ms']) for t in tracked],
+                'inference': [float(t['inference_ms']) for t in tracked]}
 
     def close(self) -> None:
         self.node.destroy_node()
@@ -145,7 +156,8 @@ def main() -> int:
     env = isolated_ros_environment()
     frames, box, source = load_frames(args.frames)
     height, width = frames[0].shape[:2]
-    encoded = [np.ascontiguousarray(f[..., ::-1]).tobytes() for f in frames]
+    encoded = [serialize_message(Image(height=height, width=width, encoding='bgr8', step=width * 3,
+                                       data=np.ascontiguousarray(f[..., ::-1]).tobytes())) for f in frames]
     with tempfile.TemporaryDirectory() as tmp:
         weights = args.weights or os.path.join(tmp, 'random.pt')
         if not args.weights:
@@ -171,12 +183,15 @@ def print_table(bare: List[float], results: List[dict]) -> None:
     print(f'\nbare Tracker.track(), 1 thread: p50 {bare_p50:.1f} ms, p95 {percentile(bare, 95):.1f} ms '
           f'({1000 / bare_p50:.1f} FPS)')
     print(f'{"rate Hz":>8} {"published":>9} {"processed":>9} {"dropped":>7} {"node step p50":>13} '
-          f'{"latency p50":>11} {"latency p95":>11} {"overhead p50":>12}')
+          f'{"latency p50":>11} {"latency p95":>11} {"overhead p50":>12} {"step/bare":>9} '
+          f'{"convert p50":>11} {"network p50":>11}')
     for r in results:
         p50 = percentile(r['latency'], 50)
         print(f'{r["rate"]:8.0f} {r["published"]:9d} {r["processed"]:9d} {r["dropped"]:7d} '
               f'{percentile(r["step"], 50):11.1f} ms {p50:8.1f} ms {percentile(r["latency"], 95):8.1f} ms '
-              f'{100 * (p50 / bare_p50 - 1):+11.1f}%')
+              f'{100 * (p50 / bare_p50 - 1):+11.1f}% '
+              f'{100 * (percentile(r["step"], 50) / bare_p50 - 1):+8.1f}% '
+              f'{percentile(r["pre"], 50):8.1f} ms {percentile(r["inference"], 50):8.1f} ms')
 
 
 if __name__ == '__main__':

@@ -23,6 +23,7 @@ from siamtpn_core.errors import SiamTPNError
 
 from . import messages, tracker_parameters as params
 from .frame_buffer import FrameBuffer
+from .cdr_image import parse_compressed, parse_image, RawCompressedImage
 from .image_conversion import compressed_to_rgb, image_to_rgb, ImageConversionError, rgb_to_bgr8_bytes
 from .node_runner import run_node
 
@@ -68,13 +69,17 @@ class TrackerNode(Node):
                          durability=qos_profile_sensor_data.durability,
                          reliability=ReliabilityPolicy.RELIABLE if get('image_reliability') == 'reliable'
                          else ReliabilityPolicy.BEST_EFFORT)
+        # Frames arrive as raw bytes (cdr_image reads them without copying the pixels).
         if get('compressed'):
             # image_transport's convention: <image topic after remapping>/compressed
             topic = self.resolve_topic_name('image') + '/compressed'
+            self._parse = parse_compressed
             self.create_subscription(CompressedImage, topic, self._on_frame, qos,
-                                     callback_group=self._frames_group)
+                                     callback_group=self._frames_group, raw=True)
         else:
-            self.create_subscription(Image, 'image', self._on_frame, qos, callback_group=self._frames_group)
+            self._parse = parse_image
+            self.create_subscription(Image, 'image', self._on_frame, qos, callback_group=self._frames_group,
+                                     raw=True)
         self.create_subscription(Detection2D, '~/init', self._on_init, 10, callback_group=self._control_group)
         self.create_service(Trigger, '~/stop', self._on_stop, callback_group=self._control_group)
         self._work = self.create_guard_condition(self._process, callback_group=self._inference_group)
@@ -108,7 +113,12 @@ class TrackerNode(Node):
             raise SiamTPNError(f"parameter 'weights' ({weights}): {exc}") from None
 
     # --- frames (frames group): cheap, never blocks on inference -------------------------------
-    def _on_frame(self, msg) -> None:
+    def _on_frame(self, raw: bytes) -> None:
+        try:
+            msg = self._parse(raw)
+        except ImageConversionError as exc:
+            self.get_logger().warning(f'frame ignored: {exc}', throttle_duration_sec=THROTTLE_S)
+            return
         self.frames.push(stamp_of(msg), msg)
         with self._lock:
             if self._pending is not None:
@@ -278,12 +288,12 @@ class TrackerNode(Node):
 
     @staticmethod
     def _to_rgb(msg) -> np.ndarray:
-        if isinstance(msg, CompressedImage):
+        if isinstance(msg, RawCompressedImage):
             return compressed_to_rgb(msg.format, msg.data)
         return image_to_rgb(msg.height, msg.width, msg.encoding, msg.step, msg.data, msg.is_bigendian)
 
     def _frame_hw(self, msg) -> tuple:
-        if isinstance(msg, CompressedImage):
+        if isinstance(msg, RawCompressedImage):
             return self._to_rgb(msg).shape[:2]
         if msg.height == 0 or msg.width == 0:
             raise ImageConversionError('frame has zero size')
@@ -298,6 +308,9 @@ def main(args: Optional[List[str]] = None) -> int:
               '-r image:=/camera/image_raw\n'
               f"parameters: {', '.join(params.DEFAULTS)}, target_box")
         return 0
+    # The network releases the GIL inside each op and takes it back between ops; with the default
+    # 5 ms switch interval, the frame and executor threads would make it wait up to 5 ms each time.
+    sys.setswitchinterval(0.0002)
     # Three threads: frames, inference and control each have a callback group of their own.
     return run_node('tracker_node', argv, TrackerNode, lambda: MultiThreadedExecutor(num_threads=3))
 

@@ -63,3 +63,26 @@ def test_compressed_png_and_garbage() -> None:
     np.testing.assert_array_equal(compressed_to_rgb('png', png.tobytes()), RGB)
     with pytest.raises(ImageConversionError, match='cannot decode'):
         compressed_to_rgb('jpeg', b'not an image')
+
+
+def test_cdr_reader_matches_rclpy_and_refuses_truncated_bytes() -> None:
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import CompressedImage
+    from siamtpn_ros.cdr_image import parse_compressed, parse_image
+    msg = encode(RGB, 'bgr8', 5)
+    msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id = 12, 345, 'cam_optical'
+    raw = serialize_message(msg)
+    parsed = parse_image(raw)
+    header = parsed.header
+    assert (header.stamp.sec, header.stamp.nanosec, header.frame_id) == (12, 345, 'cam_optical')
+    assert (parsed.height, parsed.width, parsed.encoding, parsed.step) == (24, 32, 'bgr8', msg.step)
+    assert bytes(parsed.data) == bytes(msg.data)
+    np.testing.assert_array_equal(_convert(parsed), RGB)
+    with pytest.raises(ImageConversionError, match='truncated'):
+        parse_image(raw[:len(raw) // 2])
+    with pytest.raises(ImageConversionError, match='not a CDR'):
+        parse_image(b'\xff\xff')
+    ok, png = cv2.imencode('.png', cv2.cvtColor(RGB, cv2.COLOR_RGB2BGR))
+    compressed = parse_compressed(serialize_message(CompressedImage(format='png', data=png.tobytes())))
+    assert compressed.format == 'png'
+    np.testing.assert_array_equal(compressed_to_rgb(compressed.format, compressed.data), RGB)
