@@ -23,7 +23,9 @@ from siamtpn_core.sequences import list_frames, read_groundtruth, read_rgb
 from siamtpn_core.synthetic import ProceduralSequence
 
 SEQUENCES = pathlib.Path(__file__).resolve().parents[2] / 'shared' / 'data' / 'sequences'
-CONFIGS = [('torch', 'fp32'), ('onnxruntime', 'fp32'), ('openvino', 'fp32'), ('openvino', 'bf16')]
+CONFIGS = [('torch', 'fp32', 'official'), ('onnxruntime', 'fp32', 'official'),
+           ('openvino', 'fp32', 'official'), ('openvino', 'bf16', 'official'),
+           ('openvino', 'fp32', 'warp'), ('openvino', 'bf16', 'warp')]
 
 
 def load_frames(per_sequence: int) -> List[Tuple[np.ndarray, List]]:
@@ -40,9 +42,10 @@ def load_frames(per_sequence: int) -> List[Tuple[np.ndarray, List]]:
     return [([f.image for f in frames], [tuple(f.box_xywh) if f.visible else None for f in frames])]
 
 
-def run(weights: str, backend: str, precision: str, size: int, threads: int, data) -> Dict[str, object]:
+def run(weights: str, backend: str, precision: str, crop: str, size: int, threads: int,
+        data) -> Dict[str, object]:
     tracker = Tracker.from_checkpoint(weights, backend=backend, precision=precision, threads=threads,
-                                      search_size=size)
+                                      search_size=size, crop=crop)
     times, boxes, scores = [], [], []
     search = tracker.backend.search
     raw: Dict[str, np.ndarray] = {}
@@ -77,16 +80,17 @@ def main() -> int:
     args = parser.parse_args()
     data = load_frames(args.frames)
     print(f'weights {args.weights}; {sum(len(f) - 1 for f, _ in data)} frames; torch {torch.__version__}')
-    print(f'{"size":>4} {"thr":>3} {"backend":>12} {"prec":>5} {"ms p50":>7} {"FPS":>6} {"x ref":>6} '
-          f'{"mean IoU":>8} {"IoU>=.95":>8} {"max score err":>13}')
+    print(f'{"size":>4} {"thr":>3} {"backend":>12} {"prec":>5} {"crop":>8} {"ms p50":>7} {"FPS":>6} '
+          f'{"x ref":>6} {"mean IoU":>8} {"IoU>=.95":>8} {"max score err":>13}')
     for size in args.sizes:
         for threads in args.threads:
             reference = None
-            for backend, precision in CONFIGS:
+            for backend, precision, crop in CONFIGS:
                 try:
-                    r = run(args.weights, backend, precision, size, threads, data)
+                    r = run(args.weights, backend, precision, crop, size, threads, data)
                 except Exception as exc:  # a backend missing here is reported, not fatal
-                    print(f'{size:4d} {threads:3d} {backend:>12} {precision:>5}  unavailable: {exc}')
+                    print(f'{size:4d} {threads:3d} {backend:>12} {precision:>5} {crop:>8}  '
+                          f'unavailable: {exc}')
                     continue
                 reference = reference or r
                 p50 = float(np.median(r['times'])) * 1e3
@@ -94,7 +98,8 @@ def main() -> int:
                 score_error = max(float(np.abs(a - b).max())
                                   for a, b in zip(r['scores'], reference['scores']))
                 ref_p50 = float(np.median(reference['times'])) * 1e3
-                print(f'{size:4d} {threads:3d} {backend:>12} {r["precision"]:>5} {p50:7.1f} '
+                print(f'{size:4d} {threads:3d} {backend:>12} {r["precision"]:>5} {crop:>8} '
+                      f'{p50:7.1f} '
                       f'{1000 / p50:6.1f} '
                       f'{ref_p50 / p50:6.2f} {overlap.mean():8.3f} {(overlap >= 0.95).mean():8.3f} '
                       f'{score_error:13.4f}', flush=True)
