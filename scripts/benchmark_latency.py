@@ -137,7 +137,8 @@ class Driver:
         return {'rate': rate, 'published': count, 'processed': len(tracked), 'dropped': dropped,
                 'latency': list(self.latency), 'step': [float(t['total_ms']) for t in tracked],
                 'pre': [float(t['preprocess_ms']) for t in tracked],
-                'inference': [float(t['inference_ms']) for t in tracked]}
+                'inference': [float(t['inference_ms']) for t in tracked],
+                'node_latency': [float(t['latency_ms']) for t in tracked]}
 
     def close(self) -> None:
         self.node.destroy_node()
@@ -184,14 +185,17 @@ def print_table(bare: List[float], results: List[dict]) -> None:
           f'({1000 / bare_p50:.1f} FPS)')
     print(f'{"rate Hz":>8} {"published":>9} {"processed":>9} {"dropped":>7} {"node step p50":>13} '
           f'{"latency p50":>11} {"latency p95":>11} {"overhead p50":>12} {"step/bare":>9} '
-          f'{"convert p50":>11} {"network p50":>11}')
+          f'{"convert p50":>11} {"network p50":>11} {"wait p50":>9}')
     for r in results:
         p50 = percentile(r['latency'], 50)
+        # stamp -> start of processing: transport, dispatch and waiting for the frame before it
+        wait = [lat - step for lat, step in zip(r['node_latency'], r['step'])]
         print(f'{r["rate"]:8.0f} {r["published"]:9d} {r["processed"]:9d} {r["dropped"]:7d} '
               f'{percentile(r["step"], 50):11.1f} ms {p50:8.1f} ms {percentile(r["latency"], 95):8.1f} ms '
               f'{100 * (p50 / bare_p50 - 1):+11.1f}% '
               f'{100 * (percentile(r["step"], 50) / bare_p50 - 1):+8.1f}% '
-              f'{percentile(r["pre"], 50):8.1f} ms {percentile(r["inference"], 50):8.1f} ms')
+              f'{percentile(r["pre"], 50):8.1f} ms {percentile(r["inference"], 50):8.1f} ms '
+              f'{percentile(wait, 50):6.1f} ms')
 
 
 if __name__ == '__main__':
