@@ -145,8 +145,11 @@ class Replayer:
         return self.spin_until(lambda: image.get_subscription_count() > 0
                                or self.publishers[COMPRESSED].get_subscription_count() > 0, timeout)
 
-    def publish(self, frame: Frame) -> int:
-        """Publish a frame (and its camera_info) with a fresh stamp; returns the new stamp (ns)."""
+    def publish(self, frame: Frame, record: bool = True) -> int:
+        """Publish a frame (and its camera_info) with a fresh stamp; returns the new stamp (ns).
+
+        With `record`, the images (if asked for) and the ground truth go to the output bag under it.
+        """
         now = self.node.get_clock().now()
         msg = deserialize_message(frame.raw, ROS_TYPES[frame.msgtype])
         msg.header.stamp = now.to_msg()
@@ -156,14 +159,33 @@ class Replayer:
             self.publishers[CAMERA_INFO].publish(info)
         self.publishers[frame.msgtype].publish(msg)
         new_stamp = now.nanoseconds
+        if record:
+            self.record(frame, msg, new_stamp)
+        return new_stamp
+
+    def record(self, frame: Frame, msg, stamp_ns: int) -> None:
+        """Write the frame as sent (with --record-images) and its re-stamped ground truth."""
         if self.record_images:
             topic = self.image_topic + ('/compressed' if frame.msgtype == COMPRESSED else '')
-            self.writer.write_raw(topic, frame.msgtype, serialize_message(msg), new_stamp)
+            self.writer.write_raw(topic, frame.msgtype, serialize_message(msg), stamp_ns)
         if frame.truth_raw is not None:
             truth = deserialize_message(frame.truth_raw, Detection2D)
             truth.header.stamp = msg.header.stamp
-            self.writer.write_raw('/groundtruth', DETECTION, serialize_message(truth), new_stamp)
-        return new_stamp
+            self.writer.write_raw('/groundtruth', DETECTION, serialize_message(truth), stamp_ns)
+
+    def publish_until_answered(self, frame: Frame, timeout: float, attempts: int = 10) -> int:
+        """Publish a frame until the node answers it; only the answered copy is recorded.
+
+        A node that has just started may not have matched our publisher yet and miss the first copies.
+        """
+        for _ in range(attempts):
+            stamp = self.publish(frame, record=False)
+            if self.spin_until(lambda: stamp in self.answered, timeout / attempts):
+                break
+        msg = deserialize_message(frame.raw, ROS_TYPES[frame.msgtype])
+        msg.header.stamp = rclpy.time.Time(nanoseconds=stamp).to_msg()
+        self.record(frame, msg, stamp)
+        return stamp
 
     def set_target(self, box, stamp_ns: int) -> str:
         """Target through the node's parameter service (on its latest frame); '' or the refusal."""
@@ -232,13 +254,17 @@ def _run(replayer: Replayer, frames: List[Frame], args, counts: Dict[str, int]) 
         if args.mode == 'realtime':
             due = start_wall + (frame.time_ns - start_log) / 1e9 / args.rate
             replayer.spin_until(lambda: time.monotonic() >= due, max(0.0, due - time.monotonic()) + 1)
-        stamp = replayer.publish(frame)
+        first_box = args.init_box or truth_box(frame)
+        setting_target = not initialised and first_box is not None
+        # The target is set on the node's latest frame: make sure it holds this one.
+        if setting_target:
+            stamp = replayer.publish_until_answered(frame, args.timeout)
+        else:
+            stamp = replayer.publish(frame)
         if args.init == 'recorded':
             for raw in frame.inits:
                 replayer.replay_init(raw, stamp)
-        first_box = args.init_box or truth_box(frame)
-        if not initialised and first_box is not None:
-            replayer.spin_until(lambda: stamp in replayer.answered, args.timeout)  # the node holds the frame
+        if setting_target:
             reason = replayer.set_target(first_box, stamp)
             if reason:
                 raise BagError(f'target refused: {reason}')
