@@ -71,3 +71,32 @@ def test_summary_agrees_with_the_recorded_bag(demo) -> None:
     assert summary['rms_centring_error'] == pytest.approx(math.sqrt(np.mean(np.sum(centres ** 2, axis=1))))
     steps = [float(states[s]['total_ms']) for s in tracked if s in states]
     assert summary['tracker_fps'] == pytest.approx(1000 / np.median(steps))
+
+
+def test_demo_replays_a_users_bag_with_ope_metrics(tmp_path, ros_env) -> None:
+    if not MODEL.is_file():
+        pytest.skip(f'the demo model {MODEL} is not in this checkout')
+    import cv2
+    from conftest import EXECUTABLES
+    from siamtpn_core.synthetic import ProceduralSequence
+    sequence = ProceduralSequence(5, length=12, size=(240, 320))
+    (tmp_path / 'seq' / 'img').mkdir(parents=True)
+    lines = []
+    for index in range(12):
+        frame = sequence.frame(index)
+        cv2.imwrite(str(tmp_path / 'seq' / 'img' / f'{index + 1:04d}.png'), frame.image[..., ::-1])
+        lines.append(','.join(f'{v:.2f}' for v in frame.box_xywh) if frame.visible else 'nan,nan,nan,nan')
+    (tmp_path / 'seq' / 'groundtruth.txt').write_text('\n'.join(lines) + '\n')
+    made = subprocess.run([str(EXECUTABLES / 'seq2bag'), str(tmp_path / 'seq'), str(tmp_path / 'bag')],
+                          capture_output=True, text=True, timeout=120)
+    assert made.returncode == 0, made.stderr
+    out = tmp_path / 'out'
+    command = [sys.executable, str(ROOT / 'scripts' / 'demo.py'), '--bag', str(tmp_path / 'bag'),
+               '--output', str(out)]
+    result = subprocess.run(command, env=ros_env, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['frames'] == 12 and summary['frames_processed'] == 11
+    assert 0.0 <= summary['ope_auc'] <= 1.0 and (out / 'ope' / 'run' / 'curves.png').is_file()
+    assert (out / 'run.png').is_file()
+    assert (out / 'tracking.mp4').is_file() or (out / 'tracking.gif').is_file()
