@@ -28,15 +28,11 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image, JointState
 from tqdm import tqdm
 from vision_msgs.msg import Detection2D
 
-from siamtpn_ros.bag_io import (BagError, BagWriter, CAMERA_INFO, COMPRESSED, DETECTION, DIAGNOSTICS, IMAGE,
-                                read_messages, STORAGES, topics)
+from siamtpn_ros.bag_io import (BagError, BagWriter, CAMERA_INFO, COMPRESSED, DETECTION, detection_box,
+                                DIAGNOSTICS, IMAGE, read_messages, stamp_ns, STORAGES, topics)
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 ROS_TYPES = {IMAGE: Image, COMPRESSED: CompressedImage, CAMERA_INFO: CameraInfo, DETECTION: Detection2D}
-
-
-def _ns(stamp) -> int:
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 class Frame:
@@ -69,7 +65,7 @@ def load_frames(path: str, image_topic: str, node: str) -> List[Frame]:
     wanted = [image_topic, info_topic, '/groundtruth', init_topic]
     for topic, time_ns, msg, raw in read_messages(path, wanted, required=[image_topic]):
         if topic == image_topic:
-            frame = Frame(time_ns, available[image_topic][0], raw, _ns(msg.header.stamp))
+            frame = Frame(time_ns, available[image_topic][0], raw, stamp_ns(msg))
             frames.append(frame)
             by_stamp[frame.stamp_ns] = frame
             frame.info = pending['info'].pop(frame.stamp_ns, None)
@@ -79,9 +75,9 @@ def load_frames(path: str, image_topic: str, node: str) -> List[Frame]:
             frames[-1].inits.append(raw)
         else:
             key, value = ('info', raw) if topic == info_topic else ('truth', (msg, raw))
-            target = by_stamp.get(_ns(msg.header.stamp))
+            target = by_stamp.get(stamp_ns(msg))
             if target is None:
-                pending[key][_ns(msg.header.stamp)] = value
+                pending[key][stamp_ns(msg)] = value
             elif key == 'info':
                 target.info = value
             else:
@@ -125,7 +121,7 @@ class Replayer:
 
     def _on_timing(self, raw: bytes) -> None:
         self.writer.write_raw(f'/{self.node_name}/timing', DIAGNOSTICS, raw, time.time_ns())
-        self.answered.add(_ns(deserialize_message(raw, DiagnosticArray).header.stamp))
+        self.answered.add(stamp_ns(deserialize_message(raw, DiagnosticArray)))
 
     interrupted = False  # set by the SIGINT handler main() installs
 
@@ -225,10 +221,7 @@ class Replayer:
 
 def truth_box(frame: Frame):
     """x, y, w, h of a frame's ground truth, or None."""
-    if frame.truth is None or frame.truth.bbox.size_x <= 0 or frame.truth.bbox.size_y <= 0:
-        return None
-    b = frame.truth.bbox
-    return (b.center.position.x - b.size_x / 2, b.center.position.y - b.size_y / 2, b.size_x, b.size_y)
+    return detection_box(frame.truth) if frame.truth is not None else None
 
 
 def replay(args) -> Dict[str, int]:
