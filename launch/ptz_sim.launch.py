@@ -5,20 +5,18 @@ Then pick the target: ros2 param set /tracker_node target_box "[x, y, w, h]".
 """
 import os
 
-import siamtpn_core
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
-
-DEMO_MODEL = os.path.join(os.path.dirname(siamtpn_core.__file__), 'data', 'siamtpn_demo.pt')
+from siamtpn_core.checkpoint import DEMO_MODEL
 
 
 def generate_launch_description() -> LaunchDescription:
     config = os.path.join(get_package_share_directory('siamtpn_ros'), 'config')
     return LaunchDescription([
-        DeclareLaunchArgument('weights', default_value=DEMO_MODEL, description='SiamTPN checkpoint'),
+        DeclareLaunchArgument('weights', default_value=str(DEMO_MODEL), description='SiamTPN checkpoint'),
         DeclareLaunchArgument('seed', default_value='7'),
         DeclareLaunchArgument('target_speed', default_value='1.0'),
         Node(package='siamtpn_ros', executable='ptz_sim_node', name='ptz_sim_node', output='screen',

@@ -28,7 +28,7 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 from tqdm import tqdm
 from vision_msgs.msg import Detection2D
 
-from siamtpn_core.cli.compare_trackers import _demo_model
+from siamtpn_core.checkpoint import DEMO_MODEL
 from siamtpn_ros.bag_io import BagWriter, detection_box
 from siamtpn_ros.launching import isolated_ros_environment, start_node, stop_node
 from siamtpn_ros.run_analysis import load_run, plot_run, summarize, write_video
@@ -214,9 +214,9 @@ def main() -> int:
     parser.add_argument('--box', type=float, nargs=4, metavar=('X', 'Y', 'W', 'H'),
                         help='initial box for --bag')
     args = parser.parse_args()
-    args.weights = args.weights or _demo_model()
-    if not args.weights or not os.path.isfile(args.weights):
-        print(f'demo: no model at {args.weights or "siamtpn_core/data/siamtpn_demo.pt"}', file=sys.stderr)
+    args.weights = args.weights or str(DEMO_MODEL)
+    if not os.path.isfile(args.weights):
+        print(f'demo: no model at {args.weights}', file=sys.stderr)
         return 2
     env = isolated_ros_environment()
 

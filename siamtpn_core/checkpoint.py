@@ -6,6 +6,7 @@ rebuilding functions is refused, so a crafted pickle cannot run code.
 """
 import collections
 import os
+import pathlib
 import pickle
 import zipfile
 from typing import Any, Dict, Mapping, Tuple
@@ -15,6 +16,8 @@ import torch
 from .errors import CheckpointError
 
 PROJECT_FORMAT = 'siamtpn_ros/1'
+# The model trained here and shipped with the package (see data/siamtpn_demo.json).
+DEMO_MODEL = pathlib.Path(__file__).resolve().parent / 'data' / 'siamtpn_demo.pt'
 
 _ALLOWED_GLOBALS = {
     ('collections', 'OrderedDict'): collections.OrderedDict,

@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
+from siamtpn_core.checkpoint import DEMO_MODEL
 from siamtpn_ros.bag_io import detection_box, read_messages, stamp_ns
 
-MODEL = ROOT / 'siamtpn_core' / 'data' / 'siamtpn_demo.pt'
+MODEL = DEMO_MODEL
 
 
 @pytest.fixture(scope='module')

@@ -17,6 +17,7 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
+from ..checkpoint import DEMO_MODEL
 from ..evaluation.metrics import evaluate, iou
 from ..evaluation.report import format_table, plot_curves, plot_iou_over_time, write_json
 from ..evaluation.trackers import available_trackers, make_tracker, run_sequence
@@ -70,12 +71,14 @@ def compare(sequence_dirs: Sequence[pathlib.Path], trackers: Sequence[str], weig
     runnable = [t for t in trackers if not reasons[t]]
     pooled: Dict[str, Dict[str, list]] = {t: {'pred': [], 'truth': [], 'times': []} for t in runnable}
     per_sequence = []
+    display: Dict[str, str] = {}  # tracker key -> the name it reports
     for folder in sequence_dirs:
         frames, truth = load_sequence(folder)
         print(f'{folder.name}: {len(frames)} frames', flush=True)
         results, overlaps = {}, {}
         for name in runnable:
             tracker = make_tracker(name, weights, nanotrack_dir)
+            display[name] = tracker.name
             predicted, times = run_sequence(tracker, frames, tuple(truth[0]), progress=True)
             result = evaluate(predicted, truth)
             results[tracker.name] = result
@@ -91,7 +94,7 @@ def compare(sequence_dirs: Sequence[pathlib.Path], trackers: Sequence[str], weig
     overall, overall_results = [], {}
     for name in runnable:
         data = pooled[name]
-        tracker_name = make_tracker(name, weights, nanotrack_dir).name
+        tracker_name = display[name]
         mean_auc = float(np.mean([r['auc'] for r in per_sequence if r['tracker'] == tracker_name]))
         mean_p20 = float(np.mean([r['precision_20'] for r in per_sequence if r['tracker'] == tracker_name]))
         pooled_result = evaluate(np.concatenate(data['pred']), np.concatenate(data['truth']))
@@ -134,7 +137,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             return 2
     else:
         parser.error('give --sequences or --procedural N')
-    weights = args.weights or _demo_model()
+    weights = args.weights or (str(DEMO_MODEL) if DEMO_MODEL.is_file() else '')
     os.makedirs(args.output, exist_ok=True)
     try:
         compare(folders, [t.strip() for t in args.trackers.split(',') if t.strip()], weights,
@@ -146,11 +149,6 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print('compare_trackers: interrupted', file=sys.stderr)
         return 130
     return 0
-
-
-def _demo_model() -> str:
-    path = pathlib.Path(__file__).resolve().parent.parent / 'data' / 'siamtpn_demo.pt'
-    return str(path) if path.is_file() else ''
 
 
 if __name__ == '__main__':
