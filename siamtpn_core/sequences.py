@@ -2,7 +2,7 @@
 import math
 import pathlib
 import re
-from typing import List, Optional, Sequence, Tuple
+from typing import Iterable, List, Optional, Sequence, Tuple
 
 import cv2
 import numpy as np
@@ -58,6 +58,23 @@ def read_groundtruth(path: pathlib.Path) -> List[Box]:
         raise SequenceError(f'{path}: ground-truth file not found')
     lines = path.read_text().splitlines()
     return [parse_box_line(line, path, n) for n, line in enumerate(lines, 1) if line.strip()]
+
+
+def groundtruth_array(path: pathlib.Path) -> np.ndarray:
+    """`read_groundtruth` as an (N, 4) float array, with NaN rows where the target is absent."""
+    rows = [b if b is not None else (math.nan,) * 4 for b in read_groundtruth(path)]
+    return np.asarray(rows, dtype=np.float64).reshape(-1, 4)
+
+
+def write_sequence(folder: pathlib.Path, frames: Iterable[np.ndarray], boxes: Sequence[Box],
+                   suffix: str = '.png') -> pathlib.Path:
+    """Write RGB frames as `folder`/img/000001<suffix>, ... and groundtruth.txt (NaN where absent)."""
+    folder = pathlib.Path(folder)
+    (folder / 'img').mkdir(parents=True, exist_ok=True)
+    for index, frame in enumerate(frames, start=1):
+        cv2.imwrite(str(folder / 'img' / f'{index:06d}{suffix}'), cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
+    write_results(folder / 'groundtruth.txt', [b if b is not None else (math.nan,) * 4 for b in boxes])
+    return folder
 
 
 def write_results(path: pathlib.Path, boxes: Sequence[Sequence[float]]) -> None:

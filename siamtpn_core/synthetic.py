@@ -4,11 +4,14 @@ Used as an endless training source and as the scene of the PTZ camera simulator,
 downloaded to train, test or demonstrate the tracker.
 """
 import math
+import pathlib
 from dataclasses import dataclass
 from typing import List, Optional, Tuple
 
 import cv2
 import numpy as np
+
+from .sequences import write_sequence
 
 
 def noise_field(rng: np.random.Generator, height: int, width: int, octaves: int = 3) -> np.ndarray:
@@ -220,6 +223,12 @@ class ProceduralSequence:
 
     def __len__(self) -> int:
         return self.length
+
+    def write(self, folder: str, suffix: str = '.png') -> pathlib.Path:
+        """Render every frame into an OTB-style folder (img/, groundtruth.txt)."""
+        frames = [self.frame(i) for i in range(self.length)]
+        return write_sequence(folder, (f.image for f in frames),
+                              [tuple(f.box_xywh) if f.visible else None for f in frames], suffix)
 
     def frame(self, index: int) -> SyntheticFrame:
         """Render frame `index` (0-based)."""

@@ -47,16 +47,7 @@ def test_missing_output_fails_and_absent_truth_is_left_out() -> None:
 
 
 def _write_sequence(folder, count=12):
-    sequence = ProceduralSequence(21, length=count, size=(240, 320))
-    (folder / 'img').mkdir(parents=True)
-    lines = []
-    for index in range(count):
-        frame = sequence.frame(index)
-        bgr = cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR)
-        cv2.imwrite(str(folder / 'img' / f'{index + 1:06d}.png'), bgr)
-        lines.append(','.join(f'{v:.2f}' for v in frame.box_xywh) if frame.visible else 'NaN,NaN,NaN,NaN')
-    (folder / 'groundtruth.txt').write_text('\n'.join(lines) + '\n')
-    return folder
+    return ProceduralSequence(21, length=count, size=(240, 320)).write(folder)
 
 
 def _tool(name, *args, env=None):

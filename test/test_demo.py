@@ -77,17 +77,9 @@ def test_summary_agrees_with_the_recorded_bag(demo) -> None:
 def test_demo_replays_a_users_bag_with_ope_metrics(tmp_path, ros_env) -> None:
     if not MODEL.is_file():
         pytest.skip(f'the demo model {MODEL} is not in this checkout')
-    import cv2
     from conftest import EXECUTABLES
     from siamtpn_core.synthetic import ProceduralSequence
-    sequence = ProceduralSequence(5, length=12, size=(240, 320))
-    (tmp_path / 'seq' / 'img').mkdir(parents=True)
-    lines = []
-    for index in range(12):
-        frame = sequence.frame(index)
-        cv2.imwrite(str(tmp_path / 'seq' / 'img' / f'{index + 1:04d}.png'), frame.image[..., ::-1])
-        lines.append(','.join(f'{v:.2f}' for v in frame.box_xywh) if frame.visible else 'nan,nan,nan,nan')
-    (tmp_path / 'seq' / 'groundtruth.txt').write_text('\n'.join(lines) + '\n')
+    ProceduralSequence(5, length=12, size=(240, 320)).write(tmp_path / 'seq')
     made = subprocess.run([str(EXECUTABLES / 'seq2bag'), str(tmp_path / 'seq'), str(tmp_path / 'bag')],
                           capture_output=True, text=True, timeout=120)
     assert made.returncode == 0, made.stderr

@@ -21,7 +21,7 @@ from ..checkpoint import DEMO_MODEL
 from ..evaluation.metrics import evaluate, iou
 from ..evaluation.report import format_table, plot_curves, plot_iou_over_time, write_json
 from ..evaluation.trackers import available_trackers, make_tracker, run_sequence
-from ..sequences import list_frames, read_groundtruth, read_rgb, SequenceError
+from ..sequences import groundtruth_array, list_frames, read_rgb, SequenceError
 
 DEFAULT_TRACKERS = 'siamtpn,csrt,kcf,mil,nanotrack'
 
@@ -29,35 +29,24 @@ DEFAULT_TRACKERS = 'siamtpn,csrt,kcf,mil,nanotrack'
 def load_sequence(folder: pathlib.Path):
     """Frames (RGB) and ground truth (N, 4; NaN where absent) of a sequence folder."""
     frames = [read_rgb(p) for p in list_frames(folder)]
-    boxes = read_groundtruth(folder / 'groundtruth.txt')
+    boxes = groundtruth_array(folder / 'groundtruth.txt')
     if len(boxes) != len(frames):
         raise SequenceError(f'{folder}: {len(frames)} frames but {len(boxes)} ground-truth lines')
-    if boxes[0] is None:
+    if np.isnan(boxes[0]).any():
         raise SequenceError(f'{folder}: the first frame has no ground-truth box to initialise on')
-    return frames, np.asarray([b if b is not None else (np.nan,) * 4 for b in boxes], dtype=np.float64)
+    return frames, boxes
 
 
 def write_procedural_sequences(folder: pathlib.Path, count: int, length: int = 150,
                                first_seed: int = 10_000_000) -> List[pathlib.Path]:
     """Held-out procedural sequences (seeds far from any training draw) as OTB-style folders."""
-    import cv2
     from ..synthetic import ProceduralSequence
     out, seed = [], first_seed
     while len(out) < count:
         sequence = ProceduralSequence(seed, length=length, size=(360, 480))
         seed += 1
-        if not sequence.frame(0).visible:
-            continue  # OPE starts from a visible target
-        target = folder / f'procedural_{seed - 1}'
-        (target / 'img').mkdir(parents=True, exist_ok=True)
-        lines = []
-        for frame_index in range(length):
-            frame = sequence.frame(frame_index)
-            cv2.imwrite(str(target / 'img' / f'{frame_index + 1:06d}.jpg'),
-                        cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 95])
-            lines.append(','.join(f'{v:.2f}' for v in frame.box_xywh) if frame.visible else 'NaN,NaN,NaN,NaN')
-        (target / 'groundtruth.txt').write_text('\n'.join(lines) + '\n')
-        out.append(target)
+        if sequence.frame(0).visible:  # OPE starts from a visible target
+            out.append(sequence.write(folder / f'procedural_{seed - 1}', '.jpg'))
     return out
 
 

@@ -13,7 +13,7 @@ from typing import Dict, List, Optional, Sequence
 import cv2
 import numpy as np
 
-from ..sequences import read_groundtruth, SequenceError
+from ..sequences import groundtruth_array, SequenceError
 from ..synthetic import ProceduralSequence
 
 
@@ -51,12 +51,12 @@ def read_image(path: str) -> np.ndarray:
 def read_boxes(path: str) -> np.ndarray:
     """x,y,w,h per line (commas, tabs or spaces; NaN lines allowed) as an (N, 4) float array."""
     try:
-        boxes = read_groundtruth(path)
+        boxes = groundtruth_array(path)
     except SequenceError as exc:
         raise DatasetEntryError(str(exc)) from None
-    if not boxes:
+    if not len(boxes):
         raise DatasetEntryError(f'{path}: no boxes')
-    return np.asarray([b if b is not None else (np.nan,) * 4 for b in boxes], dtype=np.float64)
+    return boxes
 
 
 def read_flags(path: str, count: int, separator: Optional[str] = None) -> np.ndarray:

@@ -18,7 +18,7 @@ import numpy as np
 
 from siamtpn_core.evaluation.metrics import evaluate, iou, valid_truth
 from siamtpn_core.evaluation.report import format_table, plot_curves, plot_iou_over_time, write_json
-from siamtpn_core.sequences import read_groundtruth, SequenceError
+from siamtpn_core.sequences import groundtruth_array, SequenceError
 from siamtpn_ros.bag_io import BagError, detection_box, read_messages, stamp_ns
 
 NAN_BOX = (math.nan,) * 4
@@ -63,12 +63,11 @@ def timing_statistics(timings: Sequence[Dict[str, str]]) -> Dict[str, float]:
 
 def boxes_from_files(results: str, groundtruth: str) -> Tuple[np.ndarray, np.ndarray]:
     """Ground truth and results (OTB text files; missing or NaN lines are no output)."""
-    truth = [b or NAN_BOX for b in read_groundtruth(groundtruth)]
-    predicted = [b or NAN_BOX for b in read_groundtruth(results)]
+    truth, predicted = groundtruth_array(groundtruth), groundtruth_array(results)
     if len(predicted) > len(truth):
         raise SequenceError(f'{results}: {len(predicted)} boxes for {len(truth)} ground-truth frames')
-    predicted += [NAN_BOX] * (len(truth) - len(predicted))
-    return np.asarray(truth, dtype=np.float64), np.asarray(predicted, dtype=np.float64)
+    missing = np.full((len(truth) - len(predicted), 4), np.nan)
+    return truth, np.concatenate([predicted, missing])
 
 
 def report_sequence(name: str, truth: np.ndarray, predicted: np.ndarray, stats: Dict[str, float],
