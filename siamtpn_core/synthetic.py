@@ -268,13 +268,20 @@ class ProceduralSequence:
                   occluded: float) -> SyntheticFrame:
         if box is None:
             return SyntheticFrame(frame, np.full(4, np.nan), False)
-        x, y, w, h = box
-        cx1, cy1 = max(0.0, x), max(0.0, y)
-        cx2, cy2 = min(float(self.width), x + w), min(float(self.height), y + h)
-        inside = max(0.0, cx2 - cx1) * max(0.0, cy2 - cy1) / max(w * h, 1e-6)
+        part, inside = clip_to_frame(box, self.width, self.height)
         visible = inside > 0.5 and occluded < 0.5
-        clipped = np.array([cx1, cy1, max(0.0, cx2 - cx1), max(0.0, cy2 - cy1)])
+        clipped = np.array(part)
         return SyntheticFrame(frame, clipped, bool(visible and clipped[2] >= 4 and clipped[3] >= 4))
+
+
+def clip_to_frame(box: Tuple[float, ...], width: int, height: int
+                  ) -> Tuple[Tuple[float, float, float, float], float]:
+    """Clip an x, y, w, h box to the frame; returns the part inside and the share of its area kept."""
+    x, y, w, h = box
+    x1, y1 = max(0.0, x), max(0.0, y)
+    part_w = max(0.0, min(float(width), x + w) - x1)
+    part_h = max(0.0, min(float(height), y + h) - y1)
+    return (x1, y1, part_w, part_h), part_w * part_h / max(w * h, 1e-6)
 
 
 def _overlap_fraction(box: Tuple[float, ...], cover: Tuple[float, ...]) -> float:

@@ -14,7 +14,8 @@ from typing import List, Optional, Tuple
 import cv2
 import numpy as np
 
-from siamtpn_core.synthetic import paste_sprite, random_sprite, random_texture, SmoothPath, Sprite
+from siamtpn_core.synthetic import (clip_to_frame, paste_sprite, random_sprite, random_texture, SmoothPath,
+                                    Sprite)
 
 
 @dataclass(frozen=True)
@@ -207,9 +208,7 @@ class PtzWorld:
         return paste_sprite(frame, obj.sprite, pixel, side)
 
     def _clip(self, box) -> Tuple[Tuple[float, float, float, float], bool]:
-        x, y, w, h = box
-        x1, y1 = max(0.0, x), max(0.0, y)
-        x2, y2 = min(float(self.camera.width), x + w), min(float(self.camera.height), y + h)
-        if x2 - x1 < 2 or y2 - y1 < 2:
+        part, inside = clip_to_frame(box, self.camera.width, self.camera.height)
+        if part[2] < 2 or part[3] < 2:
             return (0.0, 0.0, 0.0, 0.0), False
-        return (x1, y1, x2 - x1, y2 - y1), (x2 - x1) * (y2 - y1) > 0.5 * w * h
+        return part, inside > 0.5
