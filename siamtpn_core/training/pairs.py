@@ -8,6 +8,7 @@ import numpy as np
 import torch
 
 from ..backends.base import IMAGENET_MEAN, IMAGENET_STD
+from ..preprocessing import crop_side
 from .datasets import FramePair
 
 
@@ -42,7 +43,7 @@ def crop_pair_frame(image: np.ndarray, crop_box: np.ndarray, target_box: np.ndar
 
     Returns the crop and `target_box` in crop pixels, or None when the crop holds no image pixel.
     """
-    side = math.ceil(math.sqrt(float(crop_box[2] * crop_box[3])) * factor)
+    side = crop_side(crop_box, factor)
     if side < 1:
         return None
     x1 = round(crop_box[0] + 0.5 * crop_box[2] - 0.5 * side)
