@@ -69,7 +69,9 @@ def test_head_follows_commands_with_lag_limits_and_timeout() -> None:
 
 
 def test_sim_node_publishes_consistent_topics(ros_env) -> None:
-    process = start_node('ptz_sim_node', ros_env, {'width': 320, 'height': 180, 'rate_hz': 10.0, 'seed': 2})
+    # A near-still target: it is in view whenever discovery lets the first frames through.
+    process = start_node('ptz_sim_node', ros_env, {'width': 320, 'height': 180, 'rate_hz': 10.0, 'seed': 2,
+                                                   'target_speed': 0.02})
     client = Client('ptz_sim_test')
     got = {name: [] for name in ('image', 'info', 'joints', 'truth')}
     n = client.node
