@@ -18,12 +18,7 @@ import time
 from typing import Dict, List
 
 import numpy as np
-import rclpy
-from rclpy.signals import SignalHandlerOptions
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import Parameter as ParameterMsg
-from rcl_interfaces.srv import SetParameters
-from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Image
@@ -33,6 +28,8 @@ from siamtpn_core import Tracker
 from siamtpn_core.checkpoint import save_random_checkpoint
 from siamtpn_core.sequences import list_frames, read_groundtruth, read_rgb
 from siamtpn_core.synthetic import ProceduralSequence
+from siamtpn_ros.bag_io import stamp_ns
+from siamtpn_ros.client_node import ClientNode
 from siamtpn_ros.launching import isolated_ros_environment, start_node, stop_node
 
 SHARED_SEQUENCE = pathlib.Path(__file__).resolve().parents[2] / 'shared' / 'data' / 'sequences' / 'uav_boat1'
@@ -64,12 +61,11 @@ def bare_track_times(weights: str, frames, box) -> List[float]:
     return times
 
 
-class Driver:
+class Driver(ClientNode):
     """Publishes frames at a rate and records when each frame's detection arrives."""
 
     def __init__(self) -> None:
-        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # Ctrl-C: KeyboardInterrupt
-        self.node = rclpy.create_node('latency_benchmark')
+        super().__init__('latency_benchmark')
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.sent: Dict[int, float] = {}
         self.latency: List[float] = []
@@ -79,17 +75,12 @@ class Driver:
         self.publisher = self.node.create_publisher(Image, '/bench/image', reliable)
 
     def _on_detection(self, msg: Detection2D) -> None:
-        key = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        key = stamp_ns(msg)
         if key in self.sent:
             self.latency.append((time.perf_counter() - self.sent.pop(key)) * 1e3)
 
     def _on_timing(self, msg: DiagnosticArray) -> None:
         self.timings.append({kv.key: kv.value for kv in msg.status[0].values})
-
-    def spin(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            rclpy.spin_once(self.node, timeout_sec=max(0.0, end - time.monotonic()))
 
     def publish(self, serialized: bytes, height: int, width: int) -> None:
         """Publish a pre-serialised frame with a fresh stamp patched in, as cheaply as a camera driver.
@@ -105,33 +96,28 @@ class Driver:
         self.publisher.publish(bytes(frame))
 
     def set_target(self, box) -> str:
-        client = self.node.create_client(SetParameters, '/tracker_node/set_parameters')
-        while not client.service_is_ready():
-            self.spin(0.1)
-        value = Parameter('target_box', value=[float(v) for v in box]).get_parameter_value()
-        request = SetParameters.Request(parameters=[ParameterMsg(name='target_box', value=value)])
-        future = client.call_async(request)
-        rclpy.spin_until_future_complete(self.node, future, timeout_sec=10)
-        result = future.result().results[0]
+        result = self.set_parameters('tracker_node', {'target_box': [float(v) for v in box]})
+        if result is None:
+            return 'tracker_node/set_parameters did not answer'
         return '' if result.successful else result.reason
 
     def run_rate(self, encoded, height: int, width: int, box, rate: float, seconds: float) -> dict:
         self.timings = []
         while not self.timings:  # until the node has a frame (it answers every frame with timing)
             self.publish(encoded[0], height, width)
-            self.spin(0.5)
+            self.spin_for(0.5)
         refused = self.set_target(box)
         if refused:
             raise RuntimeError(f'target refused: {refused}')
-        self.spin(0.5)
+        self.spin_for(0.5)
         self.sent.clear()
         self.latency, self.timings = [], []
         period, count = 1.0 / rate, int(seconds * rate)
         start = time.monotonic()
         for index in range(count):
             self.publish(encoded[1 + index % (len(encoded) - 1)], height, width)
-            self.spin(max(0.0, start + (index + 1) * period - time.monotonic()))
-        self.spin(1.0)
+            self.spin_for(max(0.0, start + (index + 1) * period - time.monotonic()))
+        self.spin_for(1.0)
         tracked = [t for t in self.timings if t['state'] != 'IDLE']
         dropped = int(tracked[-1]['dropped_frames']) - int(tracked[0]['dropped_frames']) if tracked else 0
         return {'rate': rate, 'published': count, 'processed': len(tracked), 'dropped': dropped,
@@ -139,10 +125,6 @@ class Driver:
                 'pre': [float(t['preprocess_ms']) for t in tracked],
                 'inference': [float(t['inference_ms']) for t in tracked],
                 'node_latency': [float(t['latency_ms']) for t in tracked]}
-
-    def close(self) -> None:
-        self.node.destroy_node()
-        rclpy.shutdown()
 
 
 def main() -> int:

@@ -11,17 +11,11 @@ import argparse
 import json
 import os
 import shutil
-import signal
 import sys
 import time
 from typing import Dict, List, Optional
 
-import rclpy
-from rclpy.signals import SignalHandlerOptions
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import Parameter as ParameterMsg
-from rcl_interfaces.srv import SetParameters
-from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, Image, JointState
@@ -30,6 +24,7 @@ from vision_msgs.msg import Detection2D
 
 from siamtpn_core.checkpoint import DEMO_MODEL
 from siamtpn_ros.bag_io import BagWriter, detection_box
+from siamtpn_ros.client_node import ClientNode, stop_on_ctrl_c
 from siamtpn_ros.launching import isolated_ros_environment, start_node, stop_node
 from siamtpn_ros.run_analysis import load_run, plot_run, summarize, write_video
 from siamtpn_ros.tools import bag_replay, evaluate
@@ -49,16 +44,11 @@ def say(stage: str, text: str) -> None:
     print(f'[demo {stage}] {text}', flush=True)
 
 
-class Operator:
+class Operator(ClientNode):
     """Records every topic of the run into a bag and sets the target as an operator would."""
 
     def __init__(self, writer: BagWriter) -> None:
-        self.context = rclpy.Context()
-        # Ctrl-C raises KeyboardInterrupt here (no rclpy handler), so bags are closed properly.
-        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node('demo_operator', context=self.context)
-        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        super().__init__('demo_operator')
         self.truth: List[Detection2D] = []
         self.timings = 0
         for topic, (cls, msgtype) in RECORDED.items():
@@ -74,37 +64,15 @@ class Operator:
                 self.timings += 1
         return record
 
-    interrupted = False  # set on Ctrl-C (rclpy's waits would swallow a KeyboardInterrupt)
-
-    def spin_until(self, condition, timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if Operator.interrupted:
-                raise KeyboardInterrupt
-            if time.monotonic() > deadline:
-                return False
-            self.executor.spin_once(timeout_sec=0.02)
-        return True
-
     def set_target(self) -> str:
         """Pick the target on the latest frame (its true box, as a person would draw it)."""
-        client = self.node.create_client(SetParameters, '/tracker_node/set_parameters')
-        if not self.spin_until(client.service_is_ready, 60):
-            return 'tracker_node/set_parameters is not available'
         box = detection_box(self.truth[-1])
         rounded = [float(round(v)) for v in box]
         say('2/5', f'operator: ros2 param set /tracker_node target_box "{[int(v) for v in rounded]}"')
-        value = Parameter('target_box', value=rounded).get_parameter_value()
-        future = client.call_async(SetParameters.Request(parameters=[ParameterMsg(name='target_box',
-                                                                                  value=value)]))
-        self.spin_until(future.done, 20)
-        result = future.result().results[0]
+        result = self.set_parameters('tracker_node', {'target_box': rounded}, timeout=60)
+        if result is None:
+            return 'tracker_node/set_parameters did not answer'
         return '' if result.successful else result.reason
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
 
 
 def run_simulation(args, env: Dict[str, str], bag: str) -> None:
@@ -220,9 +188,7 @@ def main() -> int:
         return 2
     env = isolated_ros_environment()
 
-    def interrupt(*_) -> None:
-        Operator.interrupted = bag_replay.Replayer.interrupted = True
-    signal.signal(signal.SIGINT, interrupt)
+    stop_on_ctrl_c()
     bag = os.path.join(args.output, 'run_bag')
     if os.path.exists(bag):
         shutil.rmtree(bag)

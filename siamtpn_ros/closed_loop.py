@@ -10,13 +10,12 @@ from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Tuple
 
 import numpy as np
-import rclpy
-from rclpy.signals import SignalHandlerOptions
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import Image, JointState
+from sensor_msgs.msg import JointState
 from vision_msgs.msg import Detection2D
 
+from .client_node import ClientNode
 from .launching import start_node, stop_node
 
 RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
@@ -45,21 +44,15 @@ class Recording:
     commands: List[Tuple[float, float, float, float]] = field(default_factory=list)
     joints: List[Tuple[float, ...]] = field(default_factory=list)
     timings: List[Dict[str, str]] = field(default_factory=list)
-    images: List[Tuple[float, np.ndarray]] = field(default_factory=list)
     detections_stopped_at: Optional[float] = None
 
 
-class Recorder:
+class Recorder(ClientNode):
     """An in-process node recording the loop's topics; with `relay`, it is also the ground-truth oracle."""
 
-    def __init__(self, recording: Recording, relay: bool, keep_images: bool = False) -> None:
+    def __init__(self, recording: Recording, relay: bool) -> None:
+        super().__init__('closed_loop_recorder')
         self.recording = recording
-        self.context = rclpy.Context()
-        # Ctrl-C raises KeyboardInterrupt here (no rclpy handler), so bags are closed properly.
-        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node('closed_loop_recorder', context=self.context)
-        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
         self.relaying = relay
         self.oracle = self.node.create_publisher(Detection2D, ORACLE_TOPIC, RELIABLE) if relay else None
         n = self.node
@@ -69,8 +62,6 @@ class Recorder:
         n.create_subscription(JointState, '/ptz_controller_node/cmd', self._on_command, RELIABLE)
         n.create_subscription(JointState, '/joint_states', self._on_joints, RELIABLE)
         n.create_subscription(DiagnosticArray, '/tracker_node/timing', self._on_timing, RELIABLE)
-        if keep_images:
-            n.create_subscription(Image, '/camera/image_raw', self._on_image, RELIABLE)
 
     def _on_truth(self, msg: Detection2D) -> None:
         visible = bool(msg.results)
@@ -92,20 +83,6 @@ class Recorder:
         values = {kv.key: kv.value for kv in msg.status[0].values}
         values['stamp'] = str(stamp_seconds(msg.header))
         self.recording.timings.append(values)
-
-    def _on_image(self, msg: Image) -> None:
-        pixels = np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.width, 3).copy()
-        self.recording.images.append((stamp_seconds(msg.header), pixels))
-
-    def spin_for(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
 
 
 def run_oracle_loop(duration_s: float, sim: Dict[str, object], controller: Dict[str, object],

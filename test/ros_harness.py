@@ -1,16 +1,11 @@
 """Helpers for tests that talk to running nodes over DDS."""
 import subprocess
-import time
-from typing import Callable, Dict, List, Optional
+from typing import Dict, List, Optional
 
 import numpy as np
-import rclpy
-from rcl_interfaces.msg import Parameter as ParameterMsg
-from rcl_interfaces.srv import SetParameters
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.parameter import Parameter
 
 from conftest import EXECUTABLES
+from siamtpn_ros.client_node import ClientNode
 
 
 def start_node(name: str, env: dict, parameters: Dict[str, object], remaps: Optional[List[str]] = None
@@ -38,43 +33,14 @@ def stop_node(process: subprocess.Popen) -> str:
     return output
 
 
-class Client:
+class Client(ClientNode):
     """A test-side node in its own context with an executor that spins on demand."""
 
-    def __init__(self, name: str) -> None:
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node(name, context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-
-    def spin_until(self, condition: Callable[[], bool], timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if time.monotonic() > deadline:
-                return False
-            self.executor.spin_once(timeout_sec=0.05)
-        return True
-
-    def spin_for(self, seconds: float) -> None:
-        self.spin_until(lambda: False, seconds)
-
     def set_parameters(self, node_name: str, values: Dict[str, object], timeout: float = 20.0):
-        """Call the node's SetParameters service; returns the list of results."""
-        client = self.node.create_client(SetParameters, f'/{node_name}/set_parameters')
-        assert self.spin_until(client.service_is_ready, timeout), f'{node_name}/set_parameters not available'
-        request = SetParameters.Request(
-            parameters=[ParameterMsg(name=k, value=Parameter(k, value=v).get_parameter_value())
-                        for k, v in values.items()])
-        future = client.call_async(request)
-        assert self.spin_until(future.done, timeout), 'set_parameters did not answer'
-        self.node.destroy_client(client)
-        return future.result().results
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
+        """Call the node's SetParameters service; returns the list of results (fails if no answer)."""
+        result = super().set_parameters(node_name, values, timeout)
+        assert result is not None, f'{node_name}/set_parameters did not answer'
+        return [result]
 
 
 def moving_square_sequence(count: int, height: int = 240, width: int = 320, seed: int = 3):

@@ -11,17 +11,12 @@ holds the node's ~/detection and ~/timing, the ground truth re-stamped to match,
 set (on <node>/init). Run the node with `-r image:=/camera/image_raw` (the recorded topic).
 """
 import argparse
-import signal
 import sys
 import time
 from typing import Dict, List, Optional, Sequence
 
 import rclpy
-from rclpy.signals import SignalHandlerOptions
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import Parameter as ParameterMsg
-from rcl_interfaces.srv import SetParameters
-from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, JointState
@@ -30,6 +25,7 @@ from vision_msgs.msg import Detection2D
 
 from siamtpn_ros.bag_io import (BagError, BagWriter, CAMERA_INFO, COMPRESSED, DETECTION, detection_box,
                                 DIAGNOSTICS, IMAGE, read_messages, stamp_ns, STORAGES, topics)
+from siamtpn_ros.client_node import ClientNode, stop_on_ctrl_c
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 ROS_TYPES = {IMAGE: Image, COMPRESSED: CompressedImage, CAMERA_INFO: CameraInfo, DETECTION: Detection2D}
@@ -85,17 +81,12 @@ def load_frames(path: str, image_topic: str, node: str) -> List[Frame]:
     return frames
 
 
-class Replayer:
+class Replayer(ClientNode):
     """Publishes frames, sets the target, and writes the node's answers to the output bag."""
 
     def __init__(self, node_name: str, image_topic: str, writer: BagWriter, record_images: bool = False,
                  record_commands: str = '') -> None:
-        self.context = rclpy.Context()
-        # Ctrl-C raises KeyboardInterrupt here (no rclpy handler), so bags are closed properly.
-        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node('bag_replay', context=self.context)
-        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        super().__init__('bag_replay')
         self.node_name = node_name.strip('/')
         self.writer = writer
         self.image_topic = image_topic
@@ -122,18 +113,6 @@ class Replayer:
     def _on_timing(self, raw: bytes) -> None:
         self.writer.write_raw(f'/{self.node_name}/timing', DIAGNOSTICS, raw, time.time_ns())
         self.answered.add(stamp_ns(deserialize_message(raw, DiagnosticArray)))
-
-    interrupted = False  # set by the SIGINT handler main() installs
-
-    def spin_until(self, condition, timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if Replayer.interrupted:
-                raise KeyboardInterrupt
-            if time.monotonic() > deadline:
-                return False
-            self.executor.spin_once(timeout_sec=0.01)
-        return True
 
     def wait_for_node(self, timeout: float = 30.0) -> bool:
         """Until the node subscribes to the image topic."""
@@ -183,40 +162,30 @@ class Replayer:
         self.record(frame, msg, stamp)
         return stamp
 
-    def set_target(self, box, stamp_ns: int) -> str:
+    def set_target(self, box, stamp: int) -> str:
         """Target through the node's parameter service (on its latest frame); '' or the refusal."""
-        client = self.node.create_client(SetParameters, f'/{self.node_name}/set_parameters')
-        if not self.spin_until(client.service_is_ready, 30.0):
-            return f'/{self.node_name}/set_parameters is not available'
-        value = Parameter('target_box', value=[float(v) for v in box]).get_parameter_value()
-        future = client.call_async(SetParameters.Request(parameters=[ParameterMsg(name='target_box',
-                                                                                  value=value)]))
-        self.spin_until(future.done, 10.0)
-        result = future.result().results[0] if future.done() else None
-        if result is None or not result.successful:
-            return result.reason if result else 'no answer from set_parameters'
-        self._record_init(box, stamp_ns)
+        result = self.set_parameters(self.node_name, {'target_box': [float(v) for v in box]})
+        if result is None:
+            return f'/{self.node_name}/set_parameters did not answer (is {self.node_name} running?)'
+        if not result.successful:
+            return result.reason
+        self._record_init(box, stamp)
         return ''
 
-    def replay_init(self, raw: bytes, stamp_ns: int) -> None:
+    def replay_init(self, raw: bytes, stamp: int) -> None:
         """Publish a recorded ~/init message, re-stamped onto the frame just sent."""
         msg = deserialize_message(raw, Detection2D)
-        msg.header.stamp = rclpy.time.Time(nanoseconds=stamp_ns).to_msg()
+        msg.header.stamp = rclpy.time.Time(nanoseconds=stamp).to_msg()
         self.init_pub.publish(msg)
-        self.writer.write_raw(f'/{self.node_name}/init', DETECTION, serialize_message(msg), stamp_ns)
+        self.writer.write_raw(f'/{self.node_name}/init', DETECTION, serialize_message(msg), stamp)
 
-    def _record_init(self, box, stamp_ns: int) -> None:
+    def _record_init(self, box, stamp: int) -> None:
         msg = Detection2D()
-        msg.header.stamp = rclpy.time.Time(nanoseconds=stamp_ns).to_msg()
+        msg.header.stamp = rclpy.time.Time(nanoseconds=stamp).to_msg()
         msg.bbox.center.position.x = float(box[0] + box[2] / 2)
         msg.bbox.center.position.y = float(box[1] + box[3] / 2)
         msg.bbox.size_x, msg.bbox.size_y = float(box[2]), float(box[3])
-        self.writer.write_raw(f'/{self.node_name}/init', DETECTION, serialize_message(msg), stamp_ns)
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
+        self.writer.write_raw(f'/{self.node_name}/init', DETECTION, serialize_message(msg), stamp)
 
 
 def truth_box(frame: Frame):
@@ -234,7 +203,7 @@ def replay(args) -> Dict[str, int]:
             if not replayer.wait_for_node(args.startup_timeout):
                 raise BagError(f'no subscriber on {args.image_topic}: is {args.node} running and remapped?')
             _run(replayer, frames, args, counts)
-            replayer.spin_until(lambda: False, 1.0)  # late answers
+            replayer.spin_for(1.0)  # late answers
         finally:
             replayer.close()
     return counts
@@ -301,8 +270,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if args.rate <= 0:
         print('bag_replay: --rate must be > 0', file=sys.stderr)
         return 2
-    # rclpy's waits swallow a plain KeyboardInterrupt: note Ctrl-C and stop at the next spin instead.
-    signal.signal(signal.SIGINT, lambda *_: setattr(Replayer, 'interrupted', True))
+    stop_on_ctrl_c()
     try:
         counts = replay(args)
     except BagError as exc:
