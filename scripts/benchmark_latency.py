@@ -50,8 +50,9 @@ def percentile(values: List[float], q: float) -> float:
     return float(np.percentile(np.asarray(values), q)) if values else float('nan')
 
 
-def bare_track_times(weights: str, frames, box) -> List[float]:
-    tracker = Tracker.from_checkpoint(weights, threads=1, score_threshold=0.0)
+def bare_track_times(weights: str, frames, box, backend: str, precision: str) -> List[float]:
+    tracker = Tracker.from_checkpoint(weights, backend=backend, precision=precision, threads=1,
+                                      score_threshold=0.0)
     tracker.init(frames[0], box)
     times = []
     for frame in frames[1:]:
@@ -124,7 +125,8 @@ class Driver(ClientNode):
                 'latency': list(self.latency), 'step': [float(t['total_ms']) for t in tracked],
                 'pre': [float(t['preprocess_ms']) for t in tracked],
                 'inference': [float(t['inference_ms']) for t in tracked],
-                'node_latency': [float(t['latency_ms']) for t in tracked]}
+                'node_latency': [float(t['latency_ms']) for t in tracked],
+                'transport': [float(t['transport_ms']) for t in tracked]}
 
 
 def main() -> int:
@@ -135,6 +137,8 @@ def main() -> int:
     parser.add_argument('--seconds', type=float, default=20.0, help='stream length per rate')
     parser.add_argument('--weights', help='checkpoint (default: seeded random weights of the official size)')
     parser.add_argument('--frames', type=int, default=60, help='distinct frames cycled through')
+    parser.add_argument('--backend', default='torch', choices=['torch', 'onnxruntime', 'openvino'])
+    parser.add_argument('--precision', default='fp32', choices=['fp32', 'bf16'])
     args = parser.parse_args()
     env = isolated_ros_environment()
     frames, box, source = load_frames(args.frames)
@@ -145,9 +149,11 @@ def main() -> int:
         weights = args.weights or os.path.join(tmp, 'random.pt')
         if not args.weights:
             save_random_checkpoint(weights, seed=0)
-        print(f'frames: {source}; weights: {args.weights or "seeded random (official size)"}', flush=True)
-        bare = bare_track_times(weights, frames, box)
+        print(f'frames: {source}; weights: {args.weights or "seeded random (official size)"}; '
+              f'backend {args.backend} {args.precision}', flush=True)
+        bare = bare_track_times(weights, frames, box, args.backend, args.precision)
         node = start_node('tracker_node', {'weights': weights, 'threads': 1, 'score_threshold': 0.0,
+                                           'backend': args.backend, 'precision': args.precision,
                                            'image_reliability': 'reliable', 'max_frame_age_ms': 0.0},
                           remaps=['image:=/bench/image'], env=env, log_path=os.path.join(tmp, 'node.log'))
         driver = Driver()
@@ -167,17 +173,18 @@ def print_table(bare: List[float], results: List[dict]) -> None:
           f'({1000 / bare_p50:.1f} FPS)')
     print(f'{"rate Hz":>8} {"published":>9} {"processed":>9} {"dropped":>7} {"node step p50":>13} '
           f'{"latency p50":>11} {"latency p95":>11} {"overhead p50":>12} {"step/bare":>9} '
-          f'{"convert p50":>11} {"network p50":>11} {"wait p50":>9}')
+          f'{"convert p50":>11} {"network p50":>11} {"transport p50":>13} {"wait p50":>9}')
     for r in results:
         p50 = percentile(r['latency'], 50)
-        # stamp -> start of processing: transport, dispatch and waiting for the frame before it
-        wait = [lat - step for lat, step in zip(r['node_latency'], r['step'])]
+        # frame callback -> start of processing: dispatch and waiting for the frame before it
+        wait = [lat - step - transport for lat, step, transport
+                in zip(r['node_latency'], r['step'], r['transport'])]
         print(f'{r["rate"]:8.0f} {r["published"]:9d} {r["processed"]:9d} {r["dropped"]:7d} '
               f'{percentile(r["step"], 50):11.1f} ms {p50:8.1f} ms {percentile(r["latency"], 95):8.1f} ms '
               f'{100 * (p50 / bare_p50 - 1):+11.1f}% '
               f'{100 * (percentile(r["step"], 50) / bare_p50 - 1):+8.1f}% '
               f'{percentile(r["pre"], 50):8.1f} ms {percentile(r["inference"], 50):8.1f} ms '
-              f'{percentile(wait, 50):6.1f} ms')
+              f'{percentile(r["transport"], 50):10.1f} ms {percentile(wait, 50):6.1f} ms')
 
 
 if __name__ == '__main__':

@@ -58,6 +58,7 @@ class TrackerNode(Node):
         self._target_ids = itertools.count(1)
         self._target_id = ''
         self._frame_size: Optional[tuple] = None
+        self._transport_ms: Optional[float] = None  # of the frame being processed
 
         self._inference_group = MutuallyExclusiveCallbackGroup()
         self._frames_group = MutuallyExclusiveCallbackGroup()
@@ -119,11 +120,12 @@ class TrackerNode(Node):
         except ImageConversionError as exc:
             self.get_logger().warning(f'frame ignored: {exc}', throttle_duration_sec=THROTTLE_S)
             return
+        transport_ms = self._age_ms(msg)  # stamp -> here: DDS and the executor, before any waiting
         self.frames.push(stamp_of(msg), msg)
         with self._lock:
             if self._pending is not None:
                 self._dropped += 1
-            self._pending = msg
+            self._pending = (msg, transport_ms)
         self._work.trigger()
 
     # --- target setting (control group) -------------------------------------------------------
@@ -197,10 +199,11 @@ class TrackerNode(Node):
     def _process(self) -> None:
         with self._lock:
             request, self._init_request = self._init_request, None
-            msg, self._pending = self._pending, None
+            pending, self._pending = self._pending, None
         if request is not None:
             self._apply_init(request)
-        if msg is not None:
+        if pending is not None:
+            msg, self._transport_ms = pending
             try:
                 self._track_frame(msg)
             except (ValueError, SiamTPNError) as exc:
@@ -261,6 +264,7 @@ class TrackerNode(Node):
         values = {'preprocess_ms': (converted - start) * 1e3, 'inference_ms': (tracked - converted) * 1e3,
                   'postprocess_ms': (done - tracked) * 1e3, 'total_ms': (done - start) * 1e3,
                   'latency_ms': latency if latency is not None else float('nan'),
+                  'transport_ms': self._transport_ms if self._transport_ms is not None else float('nan'),
                   'dropped_frames': dropped,
                   'state': (result.state if result else TrackState.IDLE).value,
                   'score': float(result.score) if result else 0.0,

@@ -35,6 +35,8 @@ def test_raw_encodings_give_core_boxes_bit_identical(ros_env, project_checkpoint
         assert node.detections[-1].results[0].hypothesis.score == pytest.approx(expected.score, abs=1e-12)
         assert node.detections[-1].header.stamp.sec == node.stamp
         assert timing['state'] == 'TRACKING' and float(timing['total_ms']) > 0
+        # the frame's age on arrival, then its age when its timing went out
+        assert 0 <= float(timing['transport_ms']) <= float(timing['latency_ms'])
         ids.add(node.detections[-1].id)
     assert len(ids) == 1
 
