@@ -43,30 +43,59 @@ def load_frames(per_sequence: int) -> List[Tuple[np.ndarray, List]]:
     return [([f.image for f in frames], [tuple(f.box_xywh) if f.visible else None for f in frames])]
 
 
-def run(weights: str, backend: str, precision: str, crop: str, size: int, threads: int,
-        data) -> Dict[str, object]:
-    tracker = Tracker.from_checkpoint(weights, backend=backend, precision=precision, threads=threads,
-                                      search_size=size, crop=crop)
-    times, boxes, scores = [], [], []
-    search = tracker.backend.search
-    raw: Dict[str, np.ndarray] = {}
-    tracker.backend.search = lambda crop: raw.setdefault('out', search(crop))
+class Candidate:
+    """One configuration's tracker, with what it measured so far."""
+
+    def __init__(self, weights: str, backend: str, precision: str, crop: str, size: int,
+                 threads: int) -> None:
+        self.backend, self.crop = backend, crop
+        self.tracker = Tracker.from_checkpoint(weights, backend=backend, precision=precision, threads=threads,
+                                               search_size=size, crop=crop)
+        self.precision = self.tracker.backend.precision
+        self.times: List[float] = []
+        self.boxes: List[Tuple[float, ...]] = []
+        self.scores: List[np.ndarray] = []
+        search = self.tracker.backend.search
+        self._raw: Dict[str, Tuple[np.ndarray, np.ndarray]] = {}
+        self.tracker.backend.search = lambda crop: self._raw.setdefault('out', search(crop))
+
+    def track(self, frame: np.ndarray, prior) -> None:
+        """Time one teacher-forced step and keep its box and score map."""
+        self._raw.clear()
+        start = time.perf_counter()
+        result = self.tracker.track(frame, prior_xywh=prior)
+        self.times.append(time.perf_counter() - start)
+        self.boxes.append(result.box_xywh)
+        logits = self._raw['out'][0]
+        z = np.exp(logits - logits.max(axis=1, keepdims=True))
+        self.scores.append(z[:, 1] / z.sum(axis=1))
+
+
+def run(candidates: List[Candidate], data) -> None:
+    """Each sequence through every configuration in turn.
+
+    Interleaving by sequence lets the machine's drifting speed (this VM's timings wander by tens of
+    percent over a minute) weigh on all configurations alike, while each still runs on warm caches.
+    """
     for frames, truth in data:
-        tracker.init(frames[0], truth[0])
-        for index in range(1, len(frames)):
-            prior = truth[index - 1]
-            if prior is None:
-                continue
-            raw.clear()
-            start = time.perf_counter()
-            result = tracker.track(frames[index], prior_xywh=prior)
-            times.append(time.perf_counter() - start)
-            boxes.append(result.box_xywh)
-            logits = raw['out'][0]
-            z = np.exp(logits - logits.max(axis=1, keepdims=True))
-            scores.append(z[:, 1] / z.sum(axis=1))
-    return {'backend': backend, 'precision': tracker.backend.precision, 'times': np.asarray(times),
-            'boxes': np.asarray(boxes), 'scores': scores}
+        for candidate in candidates:
+            candidate.tracker.init(frames[0], truth[0])
+            for index in range(1, len(frames)):
+                if truth[index - 1] is not None:
+                    candidate.track(frames[index], truth[index - 1])
+
+
+def print_rows(size: int, threads: int, candidates: List[Candidate]) -> None:
+    """One table row per configuration, against the first (the torch fp32 reference)."""
+    reference = candidates[0]
+    ref_p50 = float(np.median(reference.times)) * 1e3
+    for c in candidates:
+        p50 = float(np.median(c.times)) * 1e3
+        overlap = iou(np.asarray(c.boxes), np.asarray(reference.boxes))
+        score_error = max(float(np.abs(a - b).max()) for a, b in zip(c.scores, reference.scores))
+        print(f'{size:4d} {threads:3d} {c.backend:>12} {c.precision:>5} {c.crop:>8} {p50:7.1f} '
+              f'{1000 / p50:6.1f} {ref_p50 / p50:6.2f} {overlap.mean():8.3f} '
+              f'{(overlap >= 0.95).mean():8.3f} {score_error:13.4f}', flush=True)
 
 
 def main() -> int:
@@ -84,25 +113,15 @@ def main() -> int:
           f'{"x ref":>6} {"mean IoU":>8} {"IoU>=.95":>8} {"max score err":>13}')
     for size in args.sizes:
         for threads in args.threads:
-            reference = None
+            candidates = []
             for backend, precision, crop in CONFIGS:
                 try:
-                    r = run(args.weights, backend, precision, crop, size, threads, data)
+                    candidates.append(Candidate(args.weights, backend, precision, crop, size, threads))
                 except Exception as exc:  # a backend missing here is reported, not fatal
                     print(f'{size:4d} {threads:3d} {backend:>12} {precision:>5} {crop:>8}  '
                           f'unavailable: {exc}')
-                    continue
-                reference = reference or r
-                p50 = float(np.median(r['times'])) * 1e3
-                overlap = iou(r['boxes'], reference['boxes'])
-                score_error = max(float(np.abs(a - b).max())
-                                  for a, b in zip(r['scores'], reference['scores']))
-                ref_p50 = float(np.median(reference['times'])) * 1e3
-                print(f'{size:4d} {threads:3d} {backend:>12} {r["precision"]:>5} {crop:>8} '
-                      f'{p50:7.1f} '
-                      f'{1000 / p50:6.1f} '
-                      f'{ref_p50 / p50:6.2f} {overlap.mean():8.3f} {(overlap >= 0.95).mean():8.3f} '
-                      f'{score_error:13.4f}', flush=True)
+            run(candidates, data)
+            print_rows(size, threads, candidates)
     return 0
 
 

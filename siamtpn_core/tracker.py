@@ -61,8 +61,9 @@ def hanning_window(size: int) -> np.ndarray:
 def decode_best_box(cls_logits: np.ndarray, box_ltrb: np.ndarray, window: np.ndarray,
                     hanning_factor: float) -> Tuple[np.ndarray, float]:
     """Best point of the windowed score map; returns its box (x1,y1,x2,y2 in crop units) and score."""
-    logits = torch.from_numpy(np.asarray(cls_logits, dtype=np.float32))
-    score = logits.softmax(-1)[:, 1].numpy()
+    logits = np.asarray(cls_logits, dtype=np.float32)
+    exps = np.exp(logits - logits.max(axis=1, keepdims=True))
+    score = exps[:, 1] / exps.sum(axis=1)
     blended = score * (1.0 - hanning_factor) + window * hanning_factor
     best = int(np.argmax(blended))
     grid = int(round(math.sqrt(score.size)))

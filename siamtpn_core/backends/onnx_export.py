@@ -20,9 +20,10 @@ from torch import nn
 
 from ..models.siamtpn import SiamTPN
 from .base import IMAGENET_MEAN, IMAGENET_STD
+from .export_graph import ExportFeatures
 
 OPSET = 17
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2  # 2: graphs built by export_graph
 
 
 class _Normalise(nn.Module):
@@ -39,23 +40,23 @@ class _Normalise(nn.Module):
 class TemplateGraph(nn.Module):
     """uint8 NHWC template crop -> template feature."""
 
-    def __init__(self, model: SiamTPN) -> None:
+    def __init__(self, model: SiamTPN, size: int) -> None:
         super().__init__()
-        self.normalise, self.model = _Normalise(), model
+        self.normalise, self.features = _Normalise(), ExportFeatures(model, size)
 
     def forward(self, crop: torch.Tensor) -> torch.Tensor:
-        return self.model.features(self.normalise(crop))
+        return self.features(self.normalise(crop))
 
 
 class SearchGraph(nn.Module):
     """uint8 NHWC search crop and template feature -> class logits (1, HW, 2), ltrb (1, HW, 4)."""
 
-    def __init__(self, model: SiamTPN) -> None:
+    def __init__(self, model: SiamTPN, size: int) -> None:
         super().__init__()
-        self.normalise, self.model = _Normalise(), model
+        self.normalise, self.features, self.head = _Normalise(), ExportFeatures(model, size), model.head
 
     def forward(self, crop: torch.Tensor, template: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
-        return self.model.track(self.normalise(crop), template)
+        return self.head(self.features(self.normalise(crop)), template)
 
 
 def file_digest(path: str) -> str:
@@ -87,10 +88,11 @@ def _export(model: SiamTPN, template_size: int, search_size: int, folder: pathli
     search = torch.zeros(1, search_size, search_size, 3, dtype=torch.uint8)
     with torch.no_grad(), warnings.catch_warnings():
         warnings.simplefilter('ignore', torch.jit.TracerWarning)  # shapes are fixed by design
-        feature = TemplateGraph(model)(template)
-        torch.onnx.export(TemplateGraph(model), (template,), str(folder / 'template.onnx'),
+        template_graph, search_graph = TemplateGraph(model, template_size), SearchGraph(model, search_size)
+        feature = template_graph(template)
+        torch.onnx.export(template_graph, (template,), str(folder / 'template.onnx'),
                           opset_version=OPSET, input_names=['crop'], output_names=['feature'], dynamo=False)
-        torch.onnx.export(SearchGraph(model), (search, feature), str(folder / 'search.onnx'),
+        torch.onnx.export(search_graph, (search, feature), str(folder / 'search.onnx'),
                           opset_version=OPSET, input_names=['crop', 'template'], output_names=['cls', 'box'],
                           dynamo=False)
 

@@ -34,7 +34,7 @@ class OpenVinoBackend(InferenceBackend):
                  precision: str = 'fp32') -> None:
         if precision not in _HINTS:
             raise SiamTPNError(f"backend 'openvino' runs fp32 or bf16, not '{precision}'")
-        ov = _import_openvino()
+        ov = self._ov = _import_openvino()
         template_path, search_path, self.exported = exported_graphs(model, template_size, search_size)
         core = ov.Core()
         config = {'INFERENCE_NUM_THREADS': threads, 'NUM_STREAMS': 1, 'PERFORMANCE_HINT': 'LATENCY',
@@ -52,9 +52,11 @@ class OpenVinoBackend(InferenceBackend):
 
     def set_template(self, crop: np.ndarray) -> None:
         self._template_request.infer({0: np.ascontiguousarray(crop)[None]})
+        # Set once as the search request's second input; its memory is shared, so it must stay alive.
         self._feature = self._template_request.get_output_tensor(0).data.copy()
+        self._search_request.set_input_tensor(1, self._ov.Tensor(self._feature, shared_memory=True))
 
     def search(self, crop: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         request = self._search_request
-        request.infer({0: np.ascontiguousarray(crop)[None], 1: self._feature})
+        request.infer({0: np.ascontiguousarray(crop)[None]}, share_inputs=True)
         return request.get_output_tensor(0).data[0].copy(), request.get_output_tensor(1).data[0].copy()

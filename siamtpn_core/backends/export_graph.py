@@ -1,0 +1,143 @@
+"""The network's forward pass rewritten for compiled runtimes: the same arithmetic, less data movement.
+
+The reference modules (`siamtpn_core.models`) follow the official code line by line. Compiled on a CPU,
+three of their idioms turn into pure data movement that costs as much as the convolutions around it
+(OpenVINO, bf16, 256 px search: about 1.8 ms of 12 per frame):
+
+- ShuffleNetV2's concat + channel shuffle: here one interleaving stack, bit-identical;
+- the P3 tokens of the pooled cross-attention, turned into tokens only to be turned back into a map
+  for average pooling: here P3 stays a map, normalised over its channel axis;
+- the tokens -> map -> average pool -> tokens round trip of the P4 self-attention: here the pooling is
+  a product with a constant averaging matrix.
+
+Outputs agree with the reference modules to float32 rounding (tested against them and the official
+trace); only the export graphs use this path.
+"""
+from typing import Tuple
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ..models.backbone import InvertedResidual, ShuffleNetV2Pyramid
+from ..models.neck import AttentionBlock, PoolingAttention, PyramidFusionBlock, TReFPN
+from ..models.siamtpn import SiamTPN
+
+
+def interleave(first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
+    """channel_shuffle(cat(first, second), 2) without the intermediate concatenation."""
+    return torch.stack((first, second), dim=2).flatten(1, 2)
+
+
+def shufflenet_unit(unit: InvertedResidual, x: torch.Tensor) -> torch.Tensor:
+    """One ShuffleNetV2 unit, its concat and shuffle fused into one interleave."""
+    if unit.stride == 1:
+        kept, transformed = x.chunk(2, dim=1)
+        return interleave(kept, unit.branch2(transformed))
+    return interleave(unit.branch1(x), unit.branch2(x))
+
+
+def shufflenet_pyramid(body: ShuffleNetV2Pyramid, x: torch.Tensor
+                       ) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """P3, P4, P5 of the backbone."""
+    x = body.maxpool(body.conv1(x))
+    outputs = []
+    for stage in (body.stage2, body.stage3, body.stage4):
+        for unit in stage:
+            x = shufflenet_unit(unit, x)
+        outputs.append(x)
+    return outputs[0], outputs[1], outputs[2]
+
+
+def channel_layer_norm(fmap: torch.Tensor, norm: nn.LayerNorm) -> torch.Tensor:
+    """Apply `norm` (a LayerNorm) over the channel axis of an (N, C, H, W) map, as it would to its tokens."""
+    centred = fmap - fmap.mean(1, keepdim=True)
+    variance = (centred * centred).mean(1, keepdim=True)
+    return (centred * torch.rsqrt(variance + norm.eps) * norm.weight.view(1, -1, 1, 1)
+            + norm.bias.view(1, -1, 1, 1))
+
+
+def averaging_matrix(side: int, pool: int) -> torch.Tensor:
+    """(M, side*side) matrix whose product with row-major tokens is AvgPool2d(pool, pool) (floor mode)."""
+    out = side // pool
+    matrix = torch.zeros(out * out, side * side)
+    for row in range(out):
+        for col in range(out):
+            for dy in range(pool):
+                start = (row * pool + dy) * side + col * pool
+                matrix[row * out + col, start:start + pool] = 1.0 / (pool * pool)
+    return matrix
+
+
+def _attend(attn: PoolingAttention, x: torch.Tensor, source: torch.Tensor) -> torch.Tensor:
+    """PoolingAttention.forward after its key/value source has been reduced."""
+    b, n, c = x.shape
+    d = c // attn.heads
+    q = attn.q(x).reshape(b, n, attn.heads, d).transpose(1, 2)
+    kv = attn.kv(source).reshape(b, -1, 2, attn.heads, d).permute(2, 0, 3, 1, 4)
+    weights = (q @ kv[0].transpose(-2, -1)) * attn.scale
+    return attn.proj((weights.softmax(dim=-1) @ kv[1]).transpose(1, 2).reshape(b, n, c))
+
+
+def _finish(attn: PoolingAttention, tokens: torch.Tensor) -> torch.Tensor:
+    c = tokens.shape[-1]
+    tokens = F.linear(tokens, attn.sr.weight.view(c, c), attn.sr.bias)
+    return attn.act(attn.norm(tokens))
+
+
+class ExportNeck(nn.Module):
+    """TReFPN for one input size: P4 and P5 as tokens, P3 as a map."""
+
+    def __init__(self, fpn: TReFPN, p4_side: int, self_pool: int) -> None:
+        super().__init__()
+        self.fpn = fpn
+        average = averaging_matrix(p4_side, self_pool) if self_pool > 1 else torch.zeros(0)
+        self.register_buffer('average_p4', average, persistent=False)
+
+    def _self_block(self, block: AttentionBlock, x: torch.Tensor) -> torch.Tensor:
+        query = block.norm1(x)
+        attn = block.attn
+        source = query
+        if attn.pool > 1:
+            source = _finish(attn, self.average_p4 @ query)
+        x = x + _attend(attn, query, source)
+        return x + block.mlp(block.norm2(x))
+
+    @staticmethod
+    def _p3_block(block: AttentionBlock, x: torch.Tensor, p3: torch.Tensor) -> torch.Tensor:
+        query = block.norm1(x)
+        attn = block.attn
+        source = channel_layer_norm(p3, block.norm3)
+        if attn.pool > 1:
+            source = attn.avg(source)
+        source = source.flatten(2).transpose(1, 2)
+        if attn.pool > 1:
+            source = _finish(attn, source)
+        x = x + _attend(attn, query, source)
+        return x + block.mlp(block.norm2(x))
+
+    def _fusion(self, block: PyramidFusionBlock, p3: torch.Tensor, t4: torch.Tensor,
+                t5: torch.Tensor) -> torch.Tensor:
+        fused = (self._self_block(block.block_l4_1, t4) + block.block_l5_l4(t4, t5)
+                 + self._p3_block(block.block_l3_l4, t4, p3))
+        return self._self_block(block.block_l4_1, self._self_block(block.block_l4_1, fused))
+
+    def forward(self, p3: torch.Tensor, p4: torch.Tensor, p5: torch.Tensor) -> torch.Tensor:
+        p3, p4, p5 = (conv(f) for conv, f in zip(self.fpn.bottleneck, (p3, p4, p5)))
+        b, c, h, w = p4.shape
+        t4, t5 = (f.flatten(2).transpose(1, 2) for f in (p4, p5))
+        for block in self.fpn.rpn:
+            t4 = self._fusion(block, p3, t4, t5)
+        return t4.transpose(1, 2).reshape(b, c, h, w)
+
+
+class ExportFeatures(nn.Module):
+    """SiamTPN.features (backbone and neck) for crops of one fixed size."""
+
+    def __init__(self, model: SiamTPN, input_size: int) -> None:
+        super().__init__()
+        self.body = model.backbone.body
+        self.neck = ExportNeck(model.fpn, model.config.feature_size(input_size), model.config.self_pool)
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        return self.neck(*shufflenet_pyramid(self.body, image))
