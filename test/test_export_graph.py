@@ -3,8 +3,7 @@ import pytest
 import torch
 from torch import nn
 
-from siamtpn_core.backends.export_graph import (averaging_matrix, channel_layer_norm, ExportFeatures,
-                                                interleave)
+from siamtpn_core.backends.export_graph import channel_layer_norm, ExportFeatures, interleave
 from siamtpn_core.models.backbone import channel_shuffle
 from siamtpn_core.models.config import PRESETS
 from siamtpn_core.models.siamtpn import SiamTPN
@@ -27,14 +26,6 @@ def test_interleave_is_the_channel_shuffle_of_the_concatenation_bit_for_bit():
     assert torch.equal(interleave(a, b), channel_shuffle(torch.cat((a, b), 1), 2))
 
 
-@pytest.mark.parametrize('side, pool', [(16, 2), (20, 2), (17, 2), (5, 2), (32, 4), (10, 4), (6, 4)])
-def test_averaging_matrix_is_avgpool_on_row_major_tokens(side, pool):
-    fmap = torch.randn(1, 8, side, side)
-    tokens = fmap.flatten(2).transpose(1, 2)
-    expected = nn.AvgPool2d(pool, pool)(fmap).flatten(2).transpose(1, 2)
-    torch.testing.assert_close(averaging_matrix(side, pool) @ tokens, expected, atol=1e-6, rtol=0)
-
-
 def test_channel_layer_norm_is_layer_norm_of_the_tokens():
     norm = nn.LayerNorm(24)
     with torch.no_grad():
@@ -52,6 +43,6 @@ def test_export_features_equal_the_reference_features(preset, size):
     image = torch.randn(1, 3, size, size)
     with torch.no_grad():
         expected = model.features(image)
-        got = ExportFeatures(model, size)(image)
+        got = ExportFeatures(model)(image)
     assert got.shape == expected.shape
     torch.testing.assert_close(got, expected, atol=2e-5, rtol=0)

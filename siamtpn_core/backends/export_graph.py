@@ -1,14 +1,15 @@
 """The network's forward pass rewritten for compiled runtimes: the same arithmetic, less data movement.
 
 The reference modules (`siamtpn_core.models`) follow the official code line by line. Compiled on a CPU,
-three of their idioms turn into pure data movement that costs as much as the convolutions around it
-(OpenVINO, bf16, 256 px search: about 1.8 ms of 12 per frame):
+two of their idioms turn into pure data movement that costs as much as the convolutions around it
+(OpenVINO, bf16, 256 px search: about 1.5 ms of 12 per frame):
 
 - ShuffleNetV2's concat + channel shuffle: here one interleaving stack, bit-identical;
-- the P3 tokens of the pooled cross-attention, turned into tokens only to be turned back into a map
-  for average pooling: here P3 stays a map, normalised over its channel axis;
-- the tokens -> map -> average pool -> tokens round trip of the P4 self-attention: here the pooling is
-  a product with a constant averaging matrix.
+- the P3 tokens of the pooled cross-attention, made tokens only to be turned back into a map for
+  average pooling: here P3 stays a map, normalised over its channel axis.
+
+Tried and dropped, as no faster: P4 pooling as a product with an averaging matrix, or as sums over
+reshaped tokens; space-to-depth for the stem; NHWC normalisation; merged head towers; SDPA attention.
 
 Outputs agree with the reference modules to float32 rounding (tested against them and the official
 trace); only the export graphs use this path.
@@ -16,7 +17,6 @@ trace); only the export graphs use this path.
 from typing import Tuple
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from ..models.backbone import InvertedResidual, ShuffleNetV2Pyramid
@@ -57,18 +57,6 @@ def channel_layer_norm(fmap: torch.Tensor, norm: nn.LayerNorm) -> torch.Tensor:
             + norm.bias.view(1, -1, 1, 1))
 
 
-def averaging_matrix(side: int, pool: int) -> torch.Tensor:
-    """(M, side*side) matrix whose product with row-major tokens is AvgPool2d(pool, pool) (floor mode)."""
-    out = side // pool
-    matrix = torch.zeros(out * out, side * side)
-    for row in range(out):
-        for col in range(out):
-            for dy in range(pool):
-                start = (row * pool + dy) * side + col * pool
-                matrix[row * out + col, start:start + pool] = 1.0 / (pool * pool)
-    return matrix
-
-
 def _attend(attn: PoolingAttention, x: torch.Tensor, source: torch.Tensor) -> torch.Tensor:
     """PoolingAttention.forward after its key/value source has been reduced."""
     b, n, c = x.shape
@@ -79,48 +67,30 @@ def _attend(attn: PoolingAttention, x: torch.Tensor, source: torch.Tensor) -> to
     return attn.proj((weights.softmax(dim=-1) @ kv[1]).transpose(1, 2).reshape(b, n, c))
 
 
-def _finish(attn: PoolingAttention, tokens: torch.Tensor) -> torch.Tensor:
-    c = tokens.shape[-1]
-    tokens = F.linear(tokens, attn.sr.weight.view(c, c), attn.sr.bias)
-    return attn.act(attn.norm(tokens))
-
-
 class ExportNeck(nn.Module):
-    """TReFPN for one input size: P4 and P5 as tokens, P3 as a map."""
+    """TReFPN with P3 kept as a map: it is only ever normalised, pooled and projected to keys and values."""
 
-    def __init__(self, fpn: TReFPN, p4_side: int, self_pool: int) -> None:
+    def __init__(self, fpn: TReFPN) -> None:
         super().__init__()
         self.fpn = fpn
-        average = averaging_matrix(p4_side, self_pool) if self_pool > 1 else torch.zeros(0)
-        self.register_buffer('average_p4', average, persistent=False)
-
-    def _self_block(self, block: AttentionBlock, x: torch.Tensor) -> torch.Tensor:
-        query = block.norm1(x)
-        attn = block.attn
-        source = query
-        if attn.pool > 1:
-            source = _finish(attn, self.average_p4 @ query)
-        x = x + _attend(attn, query, source)
-        return x + block.mlp(block.norm2(x))
 
     @staticmethod
     def _p3_block(block: AttentionBlock, x: torch.Tensor, p3: torch.Tensor) -> torch.Tensor:
-        query = block.norm1(x)
         attn = block.attn
         source = channel_layer_norm(p3, block.norm3)
         if attn.pool > 1:
-            source = attn.avg(source)
+            source = attn.sr(attn.avg(source))
         source = source.flatten(2).transpose(1, 2)
         if attn.pool > 1:
-            source = _finish(attn, source)
+            source = attn.act(attn.norm(source))
+        query = block.norm1(x)
         x = x + _attend(attn, query, source)
         return x + block.mlp(block.norm2(x))
 
     def _fusion(self, block: PyramidFusionBlock, p3: torch.Tensor, t4: torch.Tensor,
                 t5: torch.Tensor) -> torch.Tensor:
-        fused = (self._self_block(block.block_l4_1, t4) + block.block_l5_l4(t4, t5)
-                 + self._p3_block(block.block_l3_l4, t4, p3))
-        return self._self_block(block.block_l4_1, self._self_block(block.block_l4_1, fused))
+        fused = block.block_l4_1(t4) + block.block_l5_l4(t4, t5) + self._p3_block(block.block_l3_l4, t4, p3)
+        return block.block_l4_1(block.block_l4_1(fused))
 
     def forward(self, p3: torch.Tensor, p4: torch.Tensor, p5: torch.Tensor) -> torch.Tensor:
         p3, p4, p5 = (conv(f) for conv, f in zip(self.fpn.bottleneck, (p3, p4, p5)))
@@ -132,12 +102,12 @@ class ExportNeck(nn.Module):
 
 
 class ExportFeatures(nn.Module):
-    """SiamTPN.features (backbone and neck) for crops of one fixed size."""
+    """SiamTPN.features: backbone and neck."""
 
-    def __init__(self, model: SiamTPN, input_size: int) -> None:
+    def __init__(self, model: SiamTPN) -> None:
         super().__init__()
         self.body = model.backbone.body
-        self.neck = ExportNeck(model.fpn, model.config.feature_size(input_size), model.config.self_pool)
+        self.neck = ExportNeck(model.fpn)
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         return self.neck(*shufflenet_pyramid(self.body, image))

@@ -23,7 +23,7 @@ from .base import IMAGENET_MEAN, IMAGENET_STD
 from .export_graph import ExportFeatures
 
 OPSET = 17
-CACHE_FORMAT = 2  # 2: graphs built by export_graph
+CACHE_FORMAT = 3  # 3: graphs built by export_graph (interleave, P3 as a map)
 
 
 class _Normalise(nn.Module):
@@ -40,9 +40,9 @@ class _Normalise(nn.Module):
 class TemplateGraph(nn.Module):
     """uint8 NHWC template crop -> template feature."""
 
-    def __init__(self, model: SiamTPN, size: int) -> None:
+    def __init__(self, model: SiamTPN) -> None:
         super().__init__()
-        self.normalise, self.features = _Normalise(), ExportFeatures(model, size)
+        self.normalise, self.features = _Normalise(), ExportFeatures(model)
 
     def forward(self, crop: torch.Tensor) -> torch.Tensor:
         return self.features(self.normalise(crop))
@@ -51,9 +51,9 @@ class TemplateGraph(nn.Module):
 class SearchGraph(nn.Module):
     """uint8 NHWC search crop and template feature -> class logits (1, HW, 2), ltrb (1, HW, 4)."""
 
-    def __init__(self, model: SiamTPN, size: int) -> None:
+    def __init__(self, model: SiamTPN) -> None:
         super().__init__()
-        self.normalise, self.features, self.head = _Normalise(), ExportFeatures(model, size), model.head
+        self.normalise, self.features, self.head = _Normalise(), ExportFeatures(model), model.head
 
     def forward(self, crop: torch.Tensor, template: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
         return self.head(self.features(self.normalise(crop)), template)
@@ -88,7 +88,7 @@ def _export(model: SiamTPN, template_size: int, search_size: int, folder: pathli
     search = torch.zeros(1, search_size, search_size, 3, dtype=torch.uint8)
     with torch.no_grad(), warnings.catch_warnings():
         warnings.simplefilter('ignore', torch.jit.TracerWarning)  # shapes are fixed by design
-        template_graph, search_graph = TemplateGraph(model, template_size), SearchGraph(model, search_size)
+        template_graph, search_graph = TemplateGraph(model), SearchGraph(model)
         feature = template_graph(template)
         torch.onnx.export(template_graph, (template,), str(folder / 'template.onnx'),
                           opset_version=OPSET, input_names=['crop'], output_names=['feature'], dynamo=False)
