@@ -24,7 +24,7 @@ def create_backend(name: str, model: SiamTPN, precision: str = 'fp32', template_
     if precision not in PRECISIONS[name]:
         raise SiamTPNError(f"backend '{name}' runs {' or '.join(PRECISIONS[name])}, not '{precision}'")
     if name == 'torch':
-        return TorchBackend(model)
+        return TorchBackend(model, template_size, search_size)
     if name == 'onnxruntime':
         from .onnxruntime_backend import OnnxRuntimeBackend
         return OnnxRuntimeBackend(model, template_size, search_size, threads)
