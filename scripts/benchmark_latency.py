@@ -2,8 +2,9 @@
 
 Publishes 1280x720 bgr8 frames (uav_boat1 from ../shared when present, else procedural frames) at each
 rate to a running tracker_node (threads=1), and measures the time from publishing a frame to receiving
-its detection. In the same run it times `Tracker.track()` alone on the same frames; the ratio of the
-two p50s is the node's overhead. Prints a table; nothing here is a pass/fail test.
+its detection. Right before each rate it times `Tracker.track()` alone on the same frames (this VM's
+speed drifts by tens of percent within minutes, so each rate is compared with a bare run of its own);
+the ratio of the two p50s is the node's overhead. Prints a table; nothing here is a pass/fail test.
 
     .venv/bin/python scripts/benchmark_latency.py [--rates 10 30 60] [--seconds 20] [--weights CKPT]
 """
@@ -50,9 +51,8 @@ def percentile(values: List[float], q: float) -> float:
     return float(np.percentile(np.asarray(values), q)) if values else float('nan')
 
 
-def bare_track_times(weights: str, frames, box, backend: str, precision: str) -> List[float]:
-    tracker = Tracker.from_checkpoint(weights, backend=backend, precision=precision, threads=1,
-                                      score_threshold=0.0)
+def bare_track_times(tracker: Tracker, frames, box) -> List[float]:
+    """Milliseconds per `track()` over the frames, from a fresh init."""
     tracker.init(frames[0], box)
     times = []
     for frame in frames[1:]:
@@ -151,35 +151,40 @@ def main() -> int:
             save_random_checkpoint(weights, seed=0)
         print(f'frames: {source}; weights: {args.weights or "seeded random (official size)"}; '
               f'backend {args.backend} {args.precision}', flush=True)
-        bare = bare_track_times(weights, frames, box, args.backend, args.precision)
+        bare_tracker = Tracker.from_checkpoint(weights, backend=args.backend, precision=args.precision,
+                                               threads=1, score_threshold=0.0)
         node = start_node('tracker_node', {'weights': weights, 'threads': 1, 'score_threshold': 0.0,
                                            'backend': args.backend, 'precision': args.precision,
                                            'image_reliability': 'reliable', 'max_frame_age_ms': 0.0},
                           remaps=['image:=/bench/image'], env=env, log_path=os.path.join(tmp, 'node.log'))
         driver = Driver()
         try:
-            results = [driver.run_rate(encoded, height, width, box, rate, args.seconds)
-                       for rate in args.rates]
+            results = []
+            for rate in args.rates:
+                bare = bare_track_times(bare_tracker, frames, box)
+                results.append({**driver.run_rate(encoded, height, width, box, rate, args.seconds),
+                                'bare': bare})
         finally:
             driver.close()
             stop_node(node)
-    print_table(bare, results)
+    print_table(results)
     return 0
 
 
-def print_table(bare: List[float], results: List[dict]) -> None:
-    bare_p50 = statistics.median(bare)
-    print(f'\nbare Tracker.track(), 1 thread: p50 {bare_p50:.1f} ms, p95 {percentile(bare, 95):.1f} ms '
-          f'({1000 / bare_p50:.1f} FPS)')
-    print(f'{"rate Hz":>8} {"published":>9} {"processed":>9} {"dropped":>7} {"node step p50":>13} '
+def print_table(results: List[dict]) -> None:
+    """One row per rate; overheads against the bare run made just before that rate."""
+    print(f'\n{"rate Hz":>8} {"bare p50":>8} {"published":>9} {"processed":>9} {"dropped":>7} '
+          f'{"node step p50":>13} '
           f'{"latency p50":>11} {"latency p95":>11} {"overhead p50":>12} {"step/bare":>9} '
           f'{"convert p50":>11} {"network p50":>11} {"transport p50":>13} {"wait p50":>9}')
     for r in results:
+        bare_p50 = statistics.median(r['bare'])
         p50 = percentile(r['latency'], 50)
         # frame callback -> start of processing: dispatch and waiting for the frame before it
         wait = [lat - step - transport for lat, step, transport
                 in zip(r['node_latency'], r['step'], r['transport'])]
-        print(f'{r["rate"]:8.0f} {r["published"]:9d} {r["processed"]:9d} {r["dropped"]:7d} '
+        print(f'{r["rate"]:8.0f} {bare_p50:5.1f} ms {r["published"]:9d} {r["processed"]:9d} '
+              f'{r["dropped"]:7d} '
               f'{percentile(r["step"], 50):11.1f} ms {p50:8.1f} ms {percentile(r["latency"], 95):8.1f} ms '
               f'{100 * (p50 / bare_p50 - 1):+11.1f}% '
               f'{100 * (percentile(r["step"], 50) / bare_p50 - 1):+8.1f}% '
