@@ -25,6 +25,15 @@ def normalize(crop: np.ndarray) -> torch.Tensor:
     return ((x / 255.0) - mean) / std
 
 
+def _plain_execution():
+    """Run TorchScript without its optimising executor.
+
+    That executor profiles the first two calls (~0.5 s each here, so the first tracked frames would be
+    late) and then runs no faster; the plain interpreter runs the recorded operations as they are.
+    """
+    return torch.jit.optimized_execution(False)
+
+
 class _SearchStep(nn.Module):
     def __init__(self, model: SiamTPN) -> None:
         super().__init__()
@@ -63,6 +72,8 @@ class TorchBackend(InferenceBackend):
             feature = self.model.features(template)
             self._search_step = torch.jit.trace(_SearchStep(self.model), (search, feature), check_trace=False)
         self.template_feature: Optional[torch.Tensor] = None
+        with torch.inference_mode(), _plain_execution():  # the first runs set up the interpreter
+            self._search_step(search, self._template_step(template))
 
     def _checked(self, crop: np.ndarray, size: int, what: str) -> torch.Tensor:
         if crop.shape[:2] != (size, size):
@@ -72,9 +83,11 @@ class TorchBackend(InferenceBackend):
 
     @torch.inference_mode()
     def set_template(self, crop: np.ndarray) -> None:
-        self.template_feature = self._template_step(self._checked(crop, self.sizes[0], 'template'))
+        with _plain_execution():
+            self.template_feature = self._template_step(self._checked(crop, self.sizes[0], 'template'))
 
     @torch.inference_mode()
     def search(self, crop: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-        cls, box = self._search_step(self._checked(crop, self.sizes[1], 'search'), self.template_feature)
+        with _plain_execution():
+            cls, box = self._search_step(self._checked(crop, self.sizes[1], 'search'), self.template_feature)
         return cls[0].numpy(), box[0].numpy()
