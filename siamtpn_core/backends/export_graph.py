@@ -20,7 +20,7 @@ import torch
 from torch import nn
 
 from ..models.backbone import InvertedResidual, ShuffleNetV2Pyramid
-from ..models.neck import AttentionBlock, PoolingAttention, PyramidFusionBlock, TReFPN
+from ..models.neck import AttentionBlock, PyramidFusionBlock, TReFPN
 from ..models.siamtpn import SiamTPN
 
 
@@ -57,16 +57,6 @@ def channel_layer_norm(fmap: torch.Tensor, norm: nn.LayerNorm) -> torch.Tensor:
             + norm.bias.view(1, -1, 1, 1))
 
 
-def _attend(attn: PoolingAttention, x: torch.Tensor, source: torch.Tensor) -> torch.Tensor:
-    """PoolingAttention.forward after its key/value source has been reduced."""
-    b, n, c = x.shape
-    d = c // attn.heads
-    q = attn.q(x).reshape(b, n, attn.heads, d).transpose(1, 2)
-    kv = attn.kv(source).reshape(b, -1, 2, attn.heads, d).permute(2, 0, 3, 1, 4)
-    weights = (q @ kv[0].transpose(-2, -1)) * attn.scale
-    return attn.proj((weights.softmax(dim=-1) @ kv[1]).transpose(1, 2).reshape(b, n, c))
-
-
 class ExportNeck(nn.Module):
     """TReFPN with P3 kept as a map: it is only ever normalised, pooled and projected to keys and values."""
 
@@ -84,7 +74,7 @@ class ExportNeck(nn.Module):
         if attn.pool > 1:
             source = attn.act(attn.norm(source))
         query = block.norm1(x)
-        x = x + _attend(attn, query, source)
+        x = x + attn.attend(query, source)
         return x + block.mlp(block.norm2(x))
 
     def _fusion(self, block: PyramidFusionBlock, p3: torch.Tensor, t4: torch.Tensor,

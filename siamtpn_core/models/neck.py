@@ -31,10 +31,12 @@ class PoolingAttention(nn.Module):
         return self.act(self.norm(fmap.flatten(2).transpose(1, 2)))
 
     def forward(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        return self.attend(x, self._reduce(y) if self.pool > 1 else y)
+
+    def attend(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """Attention of queries `x` over an already reduced key/value source `y`."""
         b, n, c = x.shape
         d = c // self.heads
-        if self.pool > 1:
-            y = self._reduce(y)
         q = self.q(x).reshape(b, n, self.heads, d).transpose(1, 2)
         kv = self.kv(y).reshape(b, -1, 2, self.heads, d).permute(2, 0, 3, 1, 4)
         attn = (q @ kv[0].transpose(-2, -1)) * self.scale
