@@ -12,7 +12,7 @@ import argparse
 import pathlib
 import sys
 import time
-from typing import Dict, List, Tuple
+from typing import List, Tuple
 
 import numpy as np
 import torch
@@ -22,6 +22,7 @@ from siamtpn_core.checkpoint import DEMO_MODEL
 from siamtpn_core.evaluation.metrics import iou
 from siamtpn_core.sequences import list_frames, read_groundtruth, read_rgb
 from siamtpn_core.synthetic import ProceduralSequence
+from siamtpn_core.tracker import class_scores
 
 SEQUENCES = pathlib.Path(__file__).resolve().parents[2] / 'shared' / 'data' / 'sequences'
 CONFIGS = [('torch', 'fp32', 'official'), ('onnxruntime', 'fp32', 'official'),
@@ -55,20 +56,14 @@ class Candidate:
         self.times: List[float] = []
         self.boxes: List[Tuple[float, ...]] = []
         self.scores: List[np.ndarray] = []
-        search = self.tracker.backend.search
-        self._raw: Dict[str, Tuple[np.ndarray, np.ndarray]] = {}
-        self.tracker.backend.search = lambda crop: self._raw.setdefault('out', search(crop))
 
     def track(self, frame: np.ndarray, prior) -> None:
         """Time one teacher-forced step and keep its box and score map."""
-        self._raw.clear()
         start = time.perf_counter()
         result = self.tracker.track(frame, prior_xywh=prior)
         self.times.append(time.perf_counter() - start)
         self.boxes.append(result.box_xywh)
-        logits = self._raw['out'][0]
-        z = np.exp(logits - logits.max(axis=1, keepdims=True))
-        self.scores.append(z[:, 1] / z.sum(axis=1))
+        self.scores.append(class_scores(self.tracker.head_outputs[0]))
 
 
 def run(candidates: List[Candidate], data) -> None:

@@ -1,7 +1,7 @@
 """Crops around the target, reproducing the official tracker's sampling exactly."""
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Sequence, Tuple
 
 import cv2
 import numpy as np
@@ -21,18 +21,22 @@ def crop_side(box_xywh: Sequence[float], factor: float) -> int:
     return int(math.ceil(math.sqrt(w * h) * factor))
 
 
+def crop_square(box_xywh: Sequence[float], factor: float) -> Tuple[int, int, int]:
+    """Top-left corner and side (x1, y1, side) of the square crop centred on the box."""
+    x, y, w, h = box_xywh
+    side = crop_side(box_xywh, factor)
+    if side < 1:
+        raise ValueError('box too small to crop')
+    return round(x + 0.5 * w - side * 0.5), round(y + 0.5 * h - side * 0.5), side
+
+
 def sample_target(image: np.ndarray, box_xywh: Sequence[float], factor: float, output_size: int) -> Crop:
     """Square crop centred on the box, zero padded outside the image, bilinear resized.
 
     Like the official code, the right/bottom padding is one pixel too wide (`x2 - W + 1`), so the
     image's last column/row becomes zeros whenever the crop reaches it.
     """
-    x, y, w, h = box_xywh
-    side = crop_side(box_xywh, factor)
-    if side < 1:
-        raise ValueError('box too small to crop')
-    x1 = round(x + 0.5 * w - side * 0.5)
-    y1 = round(y + 0.5 * h - side * 0.5)
+    x1, y1, side = crop_square(box_xywh, factor)
     x2, y2 = x1 + side, y1 + side
     height, width = image.shape[:2]
     left, top = max(0, -x1), max(0, -y1)
@@ -53,12 +57,7 @@ def sample_target_warp(image: np.ndarray, box_xywh: Sequence[float], factor: flo
     warping from a view without it. Interpolation weights differ slightly from cv2.resize (OpenCV's
     warp uses 5-bit weights), so pixels may differ by a grey level: close, not bit-identical.
     """
-    x, y, w, h = box_xywh
-    side = crop_side(box_xywh, factor)
-    if side < 1:
-        raise ValueError('box too small to crop')
-    x1 = round(x + 0.5 * w - side * 0.5)
-    y1 = round(y + 0.5 * h - side * 0.5)
+    x1, y1, side = crop_square(box_xywh, factor)
     height, width = image.shape[:2]
     rows = height - 1 if y1 + side >= height else height
     columns = width - 1 if x1 + side >= width else width

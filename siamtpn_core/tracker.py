@@ -58,12 +58,17 @@ def hanning_window(size: int) -> np.ndarray:
     return np.outer(w, w).reshape(-1)
 
 
+def class_scores(cls_logits: np.ndarray) -> np.ndarray:
+    """Target probability per point: softmax of the (HW, 2) class logits, second column."""
+    logits = np.asarray(cls_logits, dtype=np.float32)
+    exps = np.exp(logits - logits.max(axis=1, keepdims=True))
+    return exps[:, 1] / exps.sum(axis=1)
+
+
 def decode_best_box(cls_logits: np.ndarray, box_ltrb: np.ndarray, window: np.ndarray,
                     hanning_factor: float) -> Tuple[np.ndarray, float]:
     """Best point of the windowed score map; returns its box (x1,y1,x2,y2 in crop units) and score."""
-    logits = np.asarray(cls_logits, dtype=np.float32)
-    exps = np.exp(logits - logits.max(axis=1, keepdims=True))
-    score = exps[:, 1] / exps.sum(axis=1)
+    score = class_scores(cls_logits)
     blended = score * (1.0 - hanning_factor) + window * hanning_factor
     best = int(np.argmax(blended))
     grid = int(round(math.sqrt(score.size)))
@@ -100,6 +105,8 @@ class Tracker:
         self._state: Optional[Tuple[float, float, float, float]] = None
         self._status = TrackState.IDLE
         self._low_frames = 0
+        # The raw (class logits, ltrb) maps of the last track(), for inspection and equivalence checks.
+        self.head_outputs: Optional[Tuple[np.ndarray, np.ndarray]] = None
 
     @classmethod
     def from_checkpoint(cls, path: str, backend: str = 'torch', threads: Optional[int] = 1,
@@ -153,7 +160,7 @@ class Tracker:
         prior = self._state if prior_xywh is None else check_box(prior_xywh, (height, width))
         c = self.config
         crop = self._crop(image, prior, c.search_factor, c.search_size)
-        cls_logits, box_ltrb = self.backend.search(crop.patch)
+        cls_logits, box_ltrb = self.head_outputs = self.backend.search(crop.patch)
         box, score = decode_best_box(cls_logits, box_ltrb, self._window, c.hanning_factor)
         box_xywh = self._map_back(box, crop.resize_factor, prior)
         self._state = clip_box(box_xywh, height, width, c.min_side)

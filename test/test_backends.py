@@ -10,14 +10,9 @@ from conftest import SEQUENCES, require
 from siamtpn_core import load_model, SiamTPNError, Tracker
 from siamtpn_core.backends import create_backend
 from siamtpn_core.backends.onnx_export import exported_graphs
+from siamtpn_core.tracker import class_scores
 
 FP32_BACKENDS = [('onnxruntime', 'fp32'), ('openvino', 'fp32')]
-
-
-def _softmax_score(logits: np.ndarray) -> np.ndarray:
-    z = logits - logits.max(axis=-1, keepdims=True)
-    e = np.exp(z)
-    return e[:, 1] / e.sum(axis=-1)
 
 
 @pytest.fixture(autouse=True)
@@ -53,14 +48,11 @@ def _run_trace(reference_dir, reference_checkpoint, backend, precision):
     tracker = Tracker.from_checkpoint(str(reference_checkpoint), backend=backend, precision=precision)
     read = lambda name: cv2.cvtColor(cv2.imread(str(frames / name)), cv2.COLOR_BGR2RGB)  # noqa: E731
     tracker.init(read('000001.jpg'), trace['init_bbox_xywh'])
-    raw, search = {}, tracker.backend.search
-    tracker.backend.search = lambda crop: raw.setdefault('out', search(crop))
     score_error, state_error = 0.0, 0.0
     for index, frame in enumerate(trace['frames']):
-        raw.clear()
         result = tracker.track(read(frame['frame']), prior_xywh=frame['state_before'])
-        score = _softmax_score(raw['out'][0])
-        expected = _softmax_score(heads['cls_logits'][index])
+        score = class_scores(tracker.head_outputs[0])
+        expected = class_scores(heads['cls_logits'][index])
         score_error = max(score_error, float(np.abs(score - expected).max()))
         offset = np.abs(np.subtract(result.box_xywh, frame['state_after'])).max()
         state_error = max(state_error, float(offset))

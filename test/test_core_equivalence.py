@@ -48,20 +48,13 @@ def test_tracker_trace_reproduces_raw_maps_and_states(reference_dir, tracker) ->
     frames = require(SEQUENCES / trace['sequence'] / 'img', f"sequence {trace['sequence']}")
     tracker.init(read_rgb(frames / '000001.jpg'), trace['init_bbox_xywh'])
     np.testing.assert_allclose(tracker.backend.template_feature.numpy(), heads['template_neck'], atol=1e-4)
-    raw = {}
-    search = tracker.backend.search
-    tracker.backend.search = lambda crop: raw.setdefault('out', search(crop))
-    try:
-        for index, frame in enumerate(trace['frames']):
-            raw.clear()
-            result = tracker.track(read_rgb(frames / frame['frame']), prior_xywh=frame['state_before'])
-            np.testing.assert_allclose(raw['out'][0], heads['cls_logits'][index], atol=1e-4)
-            np.testing.assert_allclose(raw['out'][1], heads['box_ltrb'][index][0], atol=1e-4)
-            np.testing.assert_allclose(result.box_xywh, frame['state_after'], atol=0.01,
-                                       err_msg=frame['frame'])
-            assert 0.0 <= result.score <= 1.0
-    finally:
-        del tracker.backend.search
+    for index, frame in enumerate(trace['frames']):
+        result = tracker.track(read_rgb(frames / frame['frame']), prior_xywh=frame['state_before'])
+        cls_logits, box_ltrb = tracker.head_outputs
+        np.testing.assert_allclose(cls_logits, heads['cls_logits'][index], atol=1e-4)
+        np.testing.assert_allclose(box_ltrb, heads['box_ltrb'][index][0], atol=1e-4)
+        np.testing.assert_allclose(result.box_xywh, frame['state_after'], atol=0.01, err_msg=frame['frame'])
+        assert 0.0 <= result.score <= 1.0
 
 
 def test_free_running_reproduces_every_box(reference_dir, tracker) -> None:

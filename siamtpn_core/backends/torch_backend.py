@@ -69,11 +69,12 @@ class TorchBackend(InferenceBackend):
             # outputs nor a forward pass free of the GIL; still supported by the pinned torch.
             warnings.simplefilter('ignore', DeprecationWarning)
             self._template_step = torch.jit.trace(_TemplateStep(self.model), (template,), check_trace=False)
-            feature = self.model.features(template)
-            self._search_step = torch.jit.trace(_SearchStep(self.model), (search, feature), check_trace=False)
+            with _plain_execution():  # also the first runs, which set up the interpreter
+                feature = self._template_step(template)
+                self._search_step = torch.jit.trace(_SearchStep(self.model), (search, feature),
+                                                    check_trace=False)
+                self._search_step(search, feature)
         self.template_feature: Optional[torch.Tensor] = None
-        with torch.inference_mode(), _plain_execution():  # the first runs set up the interpreter
-            self._search_step(search, self._template_step(template))
 
     def _checked(self, crop: np.ndarray, size: int, what: str) -> torch.Tensor:
         if crop.shape[:2] != (size, size):

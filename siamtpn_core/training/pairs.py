@@ -8,7 +8,7 @@ import numpy as np
 import torch
 
 from ..backends.base import IMAGENET_MEAN, IMAGENET_STD
-from ..preprocessing import crop_side
+from ..preprocessing import crop_square
 from .datasets import FramePair
 
 
@@ -43,11 +43,10 @@ def crop_pair_frame(image: np.ndarray, crop_box: np.ndarray, target_box: np.ndar
 
     Returns the crop and `target_box` in crop pixels, or None when the crop holds no image pixel.
     """
-    side = crop_side(crop_box, factor)
-    if side < 1:
+    try:
+        x1, y1, side = crop_square(crop_box, factor)
+    except ValueError:  # box too small to crop
         return None
-    x1 = round(crop_box[0] + 0.5 * crop_box[2] - 0.5 * side)
-    y1 = round(crop_box[1] + 0.5 * crop_box[3] - 0.5 * side)
     height, width = image.shape[:2]
     if x1 >= width or y1 >= height or x1 + side <= 0 or y1 + side <= 0:
         return None
