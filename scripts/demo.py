@@ -51,6 +51,7 @@ class Operator(ClientNode):
         super().__init__('demo_operator')
         self.truth: List[Detection2D] = []
         self.timings = 0
+        self.tracking_since: Optional[int] = None  # ground-truth frames seen when tracking began
         for topic, (cls, msgtype) in RECORDED.items():
             callback = self._recorder(writer, topic, msgtype)
             self.node.create_subscription(cls, topic, callback, RELIABLE, raw=True)
@@ -62,7 +63,14 @@ class Operator(ClientNode):
                 self.truth.append(deserialize_message(raw, Detection2D))
             elif topic == '/tracker_node/timing':
                 self.timings += 1
+                if self.tracking_since is None and self._tracking(raw):
+                    self.tracking_since = len(self.truth)
         return record
+
+    @staticmethod
+    def _tracking(raw: bytes) -> bool:
+        values = deserialize_message(raw, DiagnosticArray).status[0].values
+        return any(kv.key == 'state' and kv.value != 'IDLE' for kv in values)
 
     def set_target(self) -> str:
         """Pick the target on the latest frame (its true box, as a person would draw it)."""
@@ -111,7 +119,10 @@ def _operate(operator: Operator, processes, args) -> None:
     reason = operator.set_target()
     if reason:
         raise RuntimeError(f'target refused: {reason}')
-    start, frames = len(operator.truth), int(args.duration * SIM_RATE_HZ)
+    # The duration counts from the first tracked frame, a frame or two after the target is set.
+    if not operator.spin_until(lambda: operator.tracking_since is not None, 60):
+        raise RuntimeError('the tracker took the target but never tracked: see the logs in the output folder')
+    start, frames = operator.tracking_since, int(args.duration * SIM_RATE_HZ)
     say('3/5', f'tracking and steering for {args.duration:.0f} s of simulated time ({frames} frames)')
     with tqdm(total=frames, unit='frame', desc='closed loop') as progress:
         while len(operator.truth) - start < frames:
