@@ -44,6 +44,8 @@ def sample_target(image: np.ndarray, box_xywh: Sequence[float], factor: float, o
     inner = image[y1 + top:y2 - bottom, x1 + left:x2 - right]
     if inner.size == 0:
         patch = np.zeros((output_size, output_size, image.shape[2]), dtype=image.dtype)
+    elif left == top == right == bottom == 0:  # inside the image: resize the view, no padded copy
+        patch = cv2.resize(inner, (output_size, output_size))
     else:
         padded = cv2.copyMakeBorder(inner, top, bottom, left, right, cv2.BORDER_CONSTANT, value=0)
         patch = cv2.resize(padded, (output_size, output_size))

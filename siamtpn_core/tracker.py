@@ -59,22 +59,25 @@ def hanning_window(size: int) -> np.ndarray:
 
 
 def class_scores(cls_logits: np.ndarray) -> np.ndarray:
-    """Target probability per point: softmax of the (HW, 2) class logits, second column."""
+    """Target probability per point: softmax of the (HW, 2) class logits, second column.
+
+    Computed as the sigmoid of the logit difference (the same function, half the numpy calls: decode
+    runs right after the network, on cold caches, where each call costs several microseconds).
+    """
     logits = np.asarray(cls_logits, dtype=np.float32)
-    exps = np.exp(logits - logits.max(axis=1, keepdims=True))
-    return exps[:, 1] / exps.sum(axis=1)
+    # Clipped so that absurd logits saturate to 0 or 1 instead of overflowing exp().
+    return 1.0 / (1.0 + np.exp(np.clip(logits[:, 0] - logits[:, 1], -80.0, 80.0)))
 
 
 def decode_best_box(cls_logits: np.ndarray, box_ltrb: np.ndarray, window: np.ndarray,
                     hanning_factor: float) -> Tuple[np.ndarray, float]:
     """Best point of the windowed score map; returns its box (x1,y1,x2,y2 in crop units) and score."""
     score = class_scores(cls_logits)
-    blended = score * (1.0 - hanning_factor) + window * hanning_factor
-    best = int(np.argmax(blended))
+    best = int(np.argmax(score * (1.0 - hanning_factor) + window * hanning_factor))
     grid = int(round(math.sqrt(score.size)))
     gy, gx = divmod(best, grid)
     cx, cy = (gx + 0.5) / grid, (gy + 0.5) / grid
-    l, t, r, b = box_ltrb[best]
+    l, t, r, b = box_ltrb[best].tolist()
     return np.array([cx - l, cy - t, cx + r, cy + b], dtype=np.float64), float(score[best])
 
 

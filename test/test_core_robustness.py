@@ -1,6 +1,7 @@
 """Bad input to siamtpn_core raises clear ValueErrors and leaves the tracker usable."""
 import os
 import pathlib
+import warnings
 import zipfile
 
 import cv2
@@ -10,8 +11,8 @@ import torch
 
 from siamtpn_core import (CheckpointError, InvalidBoxError, InvalidImageError, NotInitializedError,
                           SiamTPNConfig, Tracker)
-from siamtpn_core.preprocessing import sample_target
-from siamtpn_core.tracker import TrackState
+from siamtpn_core.preprocessing import crop_square, sample_target
+from siamtpn_core.tracker import class_scores, TrackState
 
 IMAGE = np.random.default_rng(0).integers(0, 256, (240, 320, 3), dtype=np.uint8)
 BOX = (100.0, 80.0, 40.0, 60.0)
@@ -133,6 +134,45 @@ def test_crop_reproduces_official_edge_quirk() -> None:
     crop = sample_target(image, (40, 30, 20, 20), 1.0, 20)  # crop reaches the right and bottom edges
     assert crop.patch[-1].max() == 0 and crop.patch[:, -1].max() == 0
     assert crop.patch[:-1, :-1].min() == 200
+
+
+def _padded_crop(image: np.ndarray, box, factor: float, size: int) -> np.ndarray:
+    """The official crop as written: slice, pad (one pixel too wide on the far sides), resize."""
+    x1, y1, side = crop_square(box, factor)
+    x2, y2 = x1 + side, y1 + side
+    height, width = image.shape[:2]
+    left, top = max(0, -x1), max(0, -y1)
+    right, bottom = max(x2 - width + 1, 0), max(y2 - height + 1, 0)
+    inner = image[y1 + top:y2 - bottom, x1 + left:x2 - right]
+    if inner.size == 0:
+        return np.zeros((size, size, 3), np.uint8)
+    return cv2.resize(cv2.copyMakeBorder(inner, top, bottom, left, right, cv2.BORDER_CONSTANT, value=0),
+                      (size, size))
+
+
+def test_crop_equals_the_official_slice_pad_resize_bit_for_bit() -> None:
+    rng = np.random.default_rng(11)
+    image = rng.integers(0, 256, (180, 320, 3), dtype=np.uint8)
+    inside = 0
+    for _ in range(300):
+        w, h = rng.uniform(2, 120, 2)
+        box = (rng.uniform(-60, 330), rng.uniform(-60, 190), w, h)
+        x1, y1, side = crop_square(box, 2.0)
+        inside += x1 >= 0 and y1 >= 0 and x1 + side < 320 and y1 + side < 180
+        expected = _padded_crop(image, box, 2.0, 64)
+        np.testing.assert_array_equal(sample_target(image, box, 2.0, 64).patch, expected)
+    assert inside > 30  # the unpadded path was taken too
+
+
+def test_class_scores_are_the_softmax_of_the_logits_and_saturate() -> None:
+    logits = np.random.default_rng(2).normal(0, 4, (256, 2)).astype(np.float32)
+    logits[:2] = [[1000, -1000], [-1000, 1000]]
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        scores = class_scores(logits)
+    expected = torch.softmax(torch.from_numpy(logits), dim=1)[:, 1].numpy()
+    np.testing.assert_allclose(scores, expected, atol=1e-6, rtol=0)
+    assert scores[0] < 1e-30 and scores[1] == 1.0
 
 
 def test_other_search_sizes_follow_the_feature_map(project_checkpoint) -> None:

@@ -46,17 +46,35 @@ class OpenVinoBackend(InferenceBackend):
         self._search = core.compile_model(core.read_model(search_path), 'CPU', config)
         # What the plugin really runs: bf16 falls back to f32 on CPUs without bf16 support.
         self.precision = _precision_name(self._search.get_property('INFERENCE_PRECISION_HINT'))
-        self._template_request = self._template.create_infer_request()
-        self._search_request = self._search.create_infer_request()
+        self._template_request, self._template_input = self._request_with_input(self._template, template_size)
+        self._search_request, self._search_input = self._request_with_input(self._search, search_size)
         self._feature = None
 
+    def _request_with_input(self, compiled, size: int):
+        """Create an infer request whose crop input is a buffer of ours, set once.
+
+        Copying each crop into it costs ~10 us; handing OpenVINO a new array every frame cost ~0.2 ms.
+        """
+        buffer = np.zeros((1, size, size, 3), dtype=np.uint8)
+        request = compiled.create_infer_request()
+        request.set_input_tensor(0, self._ov.Tensor(buffer, shared_memory=True))
+        return request, buffer
+
+    @staticmethod
+    def _fill(buffer: np.ndarray, crop: np.ndarray) -> None:
+        if crop.shape != buffer.shape[1:]:  # copyto would broadcast a smaller array silently
+            raise SiamTPNError(f'crop of shape {crop.shape}, the compiled graph takes {buffer.shape[1:]}')
+        np.copyto(buffer[0], crop)
+
     def set_template(self, crop: np.ndarray) -> None:
-        self._template_request.infer({0: np.ascontiguousarray(crop)[None]})
+        self._fill(self._template_input, crop)
+        self._template_request.infer()
         # Set once as the search request's second input; its memory is shared, so it must stay alive.
         self._feature = self._template_request.get_output_tensor(0).data.copy()
         self._search_request.set_input_tensor(1, self._ov.Tensor(self._feature, shared_memory=True))
 
     def search(self, crop: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         request = self._search_request
-        request.infer({0: np.ascontiguousarray(crop)[None]}, share_inputs=True)
+        self._fill(self._search_input, crop)
+        request.infer()
         return request.get_output_tensor(0).data[0].copy(), request.get_output_tensor(1).data[0].copy()
