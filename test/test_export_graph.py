@@ -46,3 +46,11 @@ def test_export_features_equal_the_reference_features(preset, size):
         got = ExportFeatures(model)(image)
     assert got.shape == expected.shape
     torch.testing.assert_close(got, expected, atol=2e-5, rtol=0)
+
+
+def test_export_features_leave_the_model_untouched():
+    model = _randomised('demo')
+    before = {name: tensor.clone() for name, tensor in model.state_dict().items()}
+    ExportFeatures(model)
+    after = model.state_dict()
+    assert all(torch.equal(before[name], after[name]) for name in before)

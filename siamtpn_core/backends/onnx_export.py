@@ -23,7 +23,7 @@ from .base import IMAGENET_MEAN, IMAGENET_STD
 from .export_graph import ExportFeatures
 
 OPSET = 17
-CACHE_FORMAT = 3  # 3: graphs built by export_graph (interleave, P3 as a map)
+CACHE_FORMAT = 4  # 3: graphs built by export_graph (interleave, P3 as a map); 4: stage outputs unshuffled
 
 
 class _Normalise(nn.Module):
