@@ -11,7 +11,8 @@ two of their idioms turn into pure data movement that costs as much as the convo
   average pooling: here P3 stays a map, normalised over its channel axis.
 
 Tried and dropped, as no faster: P4 pooling as a product with an averaging matrix, or as sums over
-reshaped tokens; space-to-depth for the stem; NHWC normalisation; merged head towers; SDPA attention.
+reshaped tokens; space-to-depth or pixel-pair stems; NHWC normalisation; merged head towers; SDPA or
+block-diagonal (all heads in one GEMM) attention; the three parallel blocks batched; polynomial GELU.
 
 Outputs agree with the reference modules to float32 rounding (tested against them and the official
 trace); only the export graphs use this path.
