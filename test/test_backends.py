@@ -112,3 +112,15 @@ def test_stale_or_corrupt_cache_is_rebuilt(project_checkpoint, tmp_path, monkeyp
     engine.set_template(np.zeros((80, 80, 3), np.uint8))
     cls, box = engine.search(np.zeros((256, 256, 3), np.uint8))
     assert cls.shape == (256, 2) and box.shape == (256, 4)
+
+
+def test_openvino_refuses_a_crop_of_another_size(project_checkpoint):
+    _needs('openvino')
+    engine = create_backend('openvino', load_model(str(project_checkpoint)), 'fp32', 80, 256, threads=1)
+    with pytest.raises(SiamTPNError, match='built for 80x80'):
+        engine.set_template(np.zeros((96, 96, 3), np.uint8))
+    with pytest.raises(SiamTPNError, match='built for 80x80'):
+        engine.set_template(np.zeros((80, 80, 1), np.uint8))  # np.copyto would have broadcast it
+    engine.set_template(np.zeros((80, 80, 3), np.uint8))
+    with pytest.raises(SiamTPNError, match='built for 256x256'):
+        engine.search(np.zeros((320, 320, 3), np.uint8))

@@ -5,7 +5,7 @@ import numpy as np
 
 from ..errors import SiamTPNError
 from ..models.siamtpn import SiamTPN
-from .base import InferenceBackend
+from .base import check_crop, InferenceBackend
 from .onnx_export import cache_root, exported_graphs
 
 _HINTS = {'fp32': 'f32', 'bf16': 'bf16'}
@@ -60,14 +60,8 @@ class OpenVinoBackend(InferenceBackend):
         request.set_input_tensor(0, self._ov.Tensor(buffer, shared_memory=True))
         return request, buffer
 
-    @staticmethod
-    def _fill(buffer: np.ndarray, crop: np.ndarray) -> None:
-        if crop.shape != buffer.shape[1:]:  # copyto would broadcast a smaller array silently
-            raise SiamTPNError(f'crop of shape {crop.shape}, the compiled graph takes {buffer.shape[1:]}')
-        np.copyto(buffer[0], crop)
-
     def set_template(self, crop: np.ndarray) -> None:
-        self._fill(self._template_input, crop)
+        np.copyto(self._template_input[0], check_crop(crop, self._template_input.shape[1], 'template'))
         self._template_request.infer()
         # Set once as the search request's second input; its memory is shared, so it must stay alive.
         self._feature = self._template_request.get_output_tensor(0).data.copy()
@@ -75,6 +69,6 @@ class OpenVinoBackend(InferenceBackend):
 
     def search(self, crop: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         request = self._search_request
-        self._fill(self._search_input, crop)
+        np.copyto(self._search_input[0], check_crop(crop, self._search_input.shape[1], 'search'))
         request.infer()
         return request.get_output_tensor(0).data[0].copy(), request.get_output_tensor(1).data[0].copy()

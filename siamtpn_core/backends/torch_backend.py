@@ -12,9 +12,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..errors import SiamTPNError
 from ..models.siamtpn import SiamTPN
-from .base import IMAGENET_MEAN, IMAGENET_STD, InferenceBackend
+from .base import check_crop, IMAGENET_MEAN, IMAGENET_STD, InferenceBackend
 
 
 def normalize(crop: np.ndarray) -> torch.Tensor:
@@ -76,19 +75,15 @@ class TorchBackend(InferenceBackend):
                 self._search_step(search, feature)
         self.template_feature: Optional[torch.Tensor] = None
 
-    def _checked(self, crop: np.ndarray, size: int, what: str) -> torch.Tensor:
-        if crop.shape[:2] != (size, size):
-            raise SiamTPNError(f'{what} crop is {crop.shape[1]}x{crop.shape[0]}, the backend was built for '
-                               f'{size}x{size}')
-        return normalize(crop)
-
     @torch.inference_mode()
     def set_template(self, crop: np.ndarray) -> None:
         with _plain_execution():
-            self.template_feature = self._template_step(self._checked(crop, self.sizes[0], 'template'))
+            crop = normalize(check_crop(crop, self.sizes[0], 'template'))
+            self.template_feature = self._template_step(crop)
 
     @torch.inference_mode()
     def search(self, crop: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         with _plain_execution():
-            cls, box = self._search_step(self._checked(crop, self.sizes[1], 'search'), self.template_feature)
+            crop = normalize(check_crop(crop, self.sizes[1], 'search'))
+            cls, box = self._search_step(crop, self.template_feature)
         return cls[0].numpy(), box[0].numpy()
