@@ -40,10 +40,6 @@ def _unit_branches(unit: InvertedResidual, x: torch.Tensor) -> Tuple[torch.Tenso
     return unit.branch1(x), unit.branch2(x)
 
 
-def _out_channels(unit: InvertedResidual) -> int:
-    return 2 * unit.branch2[-3].out_channels
-
-
 def shufflenet_unit(unit: InvertedResidual, x: torch.Tensor) -> torch.Tensor:
     """One ShuffleNetV2 unit, its concat and shuffle fused into one interleave."""
     return interleave(*_unit_branches(unit, x))
@@ -87,8 +83,9 @@ class ExportBackbone(nn.Module):
         super().__init__()
         self.stem = nn.Sequential(body.conv1, body.maxpool)
         stages = [list(body.stage2), list(body.stage3), list(body.stage4)]
-        for previous, stage in zip(stages, stages[1:]):
-            stage[0] = _first_unit_reading_unshuffled(stage[0], shuffled_order(_out_channels(previous[-1])))
+        for stage in stages[1:]:  # a first unit's branches both read the previous stage's output
+            order = shuffled_order(stage[0].branch2[0].in_channels)
+            stage[0] = _first_unit_reading_unshuffled(stage[0], order)
         self.stages = nn.ModuleList(nn.ModuleList(stage) for stage in stages)
 
     def forward(self, x: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
