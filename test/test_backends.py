@@ -98,14 +98,14 @@ def test_stale_or_corrupt_cache_is_rebuilt(project_checkpoint, tmp_path, monkeyp
     _needs('onnxruntime')
     monkeypatch.setenv('SIAMTPN_CACHE', str(tmp_path))
     model = load_model(str(project_checkpoint))
-    template, search, exported = exported_graphs(model, 80, 256)
+    paths, exported = exported_graphs(model, 80, 256)
     assert exported
     assert exported_graphs(model, 80, 256)[2] is False          # a valid entry is reused
-    with open(search, 'r+b') as handle:                        # corrupt the search graph
+    with open(paths['search'], 'r+b') as handle:                        # corrupt the search graph
         handle.seek(200)
         handle.write(b'\0' * 64)
     assert exported_graphs(model, 80, 256)[2] is True           # detected and rebuilt
-    meta = tmp_path / next(p.name for p in tmp_path.iterdir() if p.name.endswith('-s256')) / 'meta.json'
+    meta = tmp_path / next(p.name for p in tmp_path.iterdir() if p.name.endswith('-s256-whole')) / 'meta.json'
     meta.write_text(meta.read_text().replace('"opset": 17', '"opset": 11'))   # stale key
     assert exported_graphs(model, 80, 256)[2] is True
     engine = create_backend('onnxruntime', model, 'fp32', 80, 256)

@@ -1,4 +1,5 @@
-"""Inference backends behind one interface: `torch` (the fp32 reference), `onnxruntime`, `openvino`."""
+"""Inference backends behind one interface: `torch` (the fp32 reference), `onnxruntime`, `openvino`, `amx`."""
+import warnings
 from typing import Dict, Tuple
 
 from ..errors import SiamTPNError
@@ -8,7 +9,7 @@ from .torch_backend import TorchBackend
 
 # backend -> precisions it accepts
 PRECISIONS: Dict[str, Tuple[str, ...]] = {'torch': ('fp32',), 'onnxruntime': ('fp32',),
-                                          'openvino': ('fp32', 'bf16')}
+                                          'openvino': ('fp32', 'bf16'), 'amx': ('bf16',)}
 
 
 def available_backends() -> list:
@@ -28,6 +29,13 @@ def create_backend(name: str, model: SiamTPN, precision: str = 'fp32', template_
     if name == 'onnxruntime':
         from .onnxruntime_backend import OnnxRuntimeBackend
         return OnnxRuntimeBackend(model, template_size, search_size, threads)
+    if name == 'amx':
+        from ..kernels.amx_neck import amx_available, missing_flags
+        if amx_available():
+            from .amx_backend import AmxBackend
+            return AmxBackend(model, template_size, search_size, threads)
+        warnings.warn(f"backend 'amx' needs a CPU with {', '.join(missing_flags())}; running 'openvino' "
+                      'instead', RuntimeWarning)
     from .openvino_backend import OpenVinoBackend
     return OpenVinoBackend(model, template_size, search_size, threads, precision)
 

@@ -26,15 +26,15 @@ class OnnxRuntimeBackend(InferenceBackend):
 
     def __init__(self, model: SiamTPN, template_size: int, search_size: int, threads: int = 1) -> None:
         ort = _import_onnxruntime()
-        template_path, search_path, self.exported = exported_graphs(model, template_size, search_size)
+        paths, self.exported = exported_graphs(model, template_size, search_size)
         options = ort.SessionOptions()
         options.intra_op_num_threads = threads
         options.inter_op_num_threads = 1
         options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
         options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         providers = ['CPUExecutionProvider']
-        self._template = ort.InferenceSession(template_path, options, providers=providers)
-        self._search = ort.InferenceSession(search_path, options, providers=providers)
+        self._template = ort.InferenceSession(paths['template'], options, providers=providers)
+        self._search = ort.InferenceSession(paths['search'], options, providers=providers)
         self._feature = None
 
     def set_template(self, crop: np.ndarray) -> None:

@@ -11,7 +11,8 @@ from .onnx_export import cache_root, exported_graphs
 _HINTS = {'fp32': 'f32', 'bf16': 'bf16'}
 
 
-def _import_openvino():
+def import_openvino():
+    """Import openvino, or raise a clear error naming the package to install."""
     try:
         import openvino
     except ImportError:
@@ -25,47 +26,75 @@ def _precision_name(value) -> str:
         else text
 
 
+class CompiledGraphs:
+    """ONNX graphs compiled for one stream, `threads` inference threads, the latency hint."""
+
+    def __init__(self, threads: int, precision: str) -> None:
+        if precision not in _HINTS:
+            raise SiamTPNError(f"backend 'openvino' runs fp32 or bf16, not '{precision}'")
+        self.ov = import_openvino()
+        self._core = self.ov.Core()
+        self._config = {'INFERENCE_NUM_THREADS': threads, 'NUM_STREAMS': 1, 'PERFORMANCE_HINT': 'LATENCY',
+                        'INFERENCE_PRECISION_HINT': _HINTS[precision],
+                        # One compiled-blob cache per precision: OpenVINO's cache key alone mixed them up.
+                        'CACHE_DIR': str(cache_root() / 'openvino' / precision),
+                        'ENABLE_HYPER_THREADING': False}
+
+    def compile(self, path: str):
+        """The compiled model of an ONNX file."""
+        return self._core.compile_model(self._core.read_model(path), 'CPU', self._config)
+
+    @staticmethod
+    def precision_of(compiled) -> str:
+        """What the plugin really runs: bf16 falls back to f32 on CPUs without bf16 support."""
+        return _precision_name(compiled.get_property('INFERENCE_PRECISION_HINT'))
+
+    def request_with_input(self, compiled, shape: Tuple[int, ...], dtype=np.uint8):
+        """Create an infer request whose first input is a buffer of ours, set once.
+
+        Copying each crop into it costs ~10 us; handing OpenVINO a new array every frame cost ~0.2 ms.
+        """
+        buffer = np.zeros(shape, dtype=dtype)
+        request = compiled.create_infer_request()
+        request.set_input_tensor(0, self.ov.Tensor(buffer, shared_memory=True))
+        return request, buffer
+
+
+class TemplateBranch:
+    """The compiled template graph; its feature is handed to a search-side request as input 1."""
+
+    def __init__(self, graphs: CompiledGraphs, path: str, template_size: int) -> None:
+        self._graphs = graphs
+        self._request, self._input = graphs.request_with_input(graphs.compile(path),
+                                                               (1, template_size, template_size, 3))
+        self._feature = None
+
+    def set_template(self, crop: np.ndarray, consumer) -> None:
+        """Compute the template feature of `crop` and set it as input 1 of the `consumer` request."""
+        np.copyto(self._input[0], check_crop(crop, self._input.shape[1], 'template'))
+        self._request.infer()
+        # The consumer shares this memory, so it must stay alive.
+        self._feature = self._request.get_output_tensor(0).data.copy()
+        consumer.set_input_tensor(1, self._graphs.ov.Tensor(self._feature, shared_memory=True))
+
+
 class OpenVinoBackend(InferenceBackend):
-    """Compiled template and search models; one stream, `threads` inference threads, latency hint."""
+    """Compiled template and search models."""
 
     name = 'openvino'
 
     def __init__(self, model: SiamTPN, template_size: int, search_size: int, threads: int = 1,
                  precision: str = 'fp32') -> None:
-        if precision not in _HINTS:
-            raise SiamTPNError(f"backend 'openvino' runs fp32 or bf16, not '{precision}'")
-        ov = self._ov = _import_openvino()
-        template_path, search_path, self.exported = exported_graphs(model, template_size, search_size)
-        core = ov.Core()
-        config = {'INFERENCE_NUM_THREADS': threads, 'NUM_STREAMS': 1, 'PERFORMANCE_HINT': 'LATENCY',
-                  'INFERENCE_PRECISION_HINT': _HINTS[precision],
-                  # One compiled-blob cache per precision: OpenVINO's cache key alone mixed them up.
-                  'CACHE_DIR': str(cache_root() / 'openvino' / precision),
-                  'ENABLE_HYPER_THREADING': False}
-        self._template = core.compile_model(core.read_model(template_path), 'CPU', config)
-        self._search = core.compile_model(core.read_model(search_path), 'CPU', config)
-        # What the plugin really runs: bf16 falls back to f32 on CPUs without bf16 support.
-        self.precision = _precision_name(self._search.get_property('INFERENCE_PRECISION_HINT'))
-        self._template_request, self._template_input = self._request_with_input(self._template, template_size)
-        self._search_request, self._search_input = self._request_with_input(self._search, search_size)
-        self._feature = None
-
-    def _request_with_input(self, compiled, size: int):
-        """Create an infer request whose crop input is a buffer of ours, set once.
-
-        Copying each crop into it costs ~10 us; handing OpenVINO a new array every frame cost ~0.2 ms.
-        """
-        buffer = np.zeros((1, size, size, 3), dtype=np.uint8)
-        request = compiled.create_infer_request()
-        request.set_input_tensor(0, self._ov.Tensor(buffer, shared_memory=True))
-        return request, buffer
+        graphs = CompiledGraphs(threads, precision)
+        paths, self.exported = exported_graphs(model, template_size, search_size)
+        self._template = TemplateBranch(graphs, paths['template'], template_size)
+        search = graphs.compile(paths['search'])
+        self.precision = graphs.precision_of(search)
+        self._search_request, self._search_input = graphs.request_with_input(
+            search, (1, search_size, search_size, 3))
 
     def set_template(self, crop: np.ndarray) -> None:
-        np.copyto(self._template_input[0], check_crop(crop, self._template_input.shape[1], 'template'))
-        self._template_request.infer()
-        # Set once as the search request's second input; its memory is shared, so it must stay alive.
-        self._feature = self._template_request.get_output_tensor(0).data.copy()
-        self._search_request.set_input_tensor(1, self._ov.Tensor(self._feature, shared_memory=True))
+        self._template.set_template(crop, self._search_request)
 
     def search(self, crop: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         request = self._search_request

@@ -1,0 +1,44 @@
+"""OpenVINO bf16 for the backbone and head, the project's AMX kernel for the transformer neck.
+
+OpenVINO spends about two thirds of a bf16 search step in the neck (~150 small nodes); the kernel in
+`siamtpn_core.kernels.neck_amx` runs it in about half that time on one core. The neck kernel always
+runs on the calling thread; `threads` applies to the OpenVINO parts.
+"""
+from typing import Tuple
+
+import numpy as np
+
+from ..kernels.amx_neck import AmxNeck
+from ..models.siamtpn import SiamTPN
+from .base import check_crop, InferenceBackend
+from .onnx_export import exported_graphs
+from .openvino_backend import CompiledGraphs, TemplateBranch
+
+
+class AmxBackend(InferenceBackend):
+    """Backbone (OpenVINO) -> neck (AMX kernel) -> head (OpenVINO), bf16 products throughout."""
+
+    name = 'amx'
+    precision = 'bf16'
+
+    def __init__(self, model: SiamTPN, template_size: int, search_size: int, threads: int = 1) -> None:
+        graphs = CompiledGraphs(threads, 'bf16')
+        paths, self.exported = exported_graphs(model, template_size, search_size, layout='split')
+        backbone, head = graphs.compile(paths['backbone']), graphs.compile(paths['head'])
+        sides = [int(round(output.get_partial_shape()[1].get_length() ** 0.5)) for output in backbone.outputs]
+        self._neck = AmxNeck(model.fpn, sides)
+        self._template = TemplateBranch(graphs, paths['template'], template_size)
+        self._backbone, self._crop = graphs.request_with_input(backbone, (1, search_size, search_size, 3))
+        self._head, self._tokens = graphs.request_with_input(head, (1, sides[1] ** 2, self._neck.dim),
+                                                             np.float32)
+
+    def set_template(self, crop: np.ndarray) -> None:
+        self._template.set_template(crop, self._head)
+
+    def search(self, crop: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        np.copyto(self._crop[0], check_crop(crop, self._crop.shape[1], 'search'))
+        self._backbone.infer()
+        p3, p4, p5 = (self._backbone.get_output_tensor(i).data[0] for i in range(3))
+        self._neck(p3, p4, p5, out=self._tokens[0])
+        self._head.infer()
+        return self._head.get_output_tensor(0).data[0].copy(), self._head.get_output_tensor(1).data[0].copy()

@@ -1,0 +1,453 @@
+/* The TReFPN neck on one core with AMX-BF16: bf16 products, fp32 accumulation and residual stream.
+ *
+ * OpenVINO runs this neck as ~150 separate nodes; most of their time goes into moving activations
+ * between them and into its transcendental functions. Here every matrix product keeps its 32x32 result
+ * block in AMX tiles and finishes it (bias, GELU, residual) while it is in L1, and exp/erf are short
+ * polynomials accurate to ~1e-7, far below bf16 rounding.
+ *
+ * Layouts: tokens row-major (token, channel). Weights come pre-packed by the Python side into AMX's
+ * VNNI order: for a (K x N) matrix, [N/16][K/2][16][2] bf16, so each 16x32 tile is one contiguous 1 KiB
+ * block. Row counts are padded to multiples of 32 by the caller; padded rows hold finite values and are
+ * never read as results.
+ */
+#define _GNU_SOURCE  /* syscall() */
+#include <immintrin.h>
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/syscall.h>
+#include <unistd.h>
+
+#define ARCH_REQ_XCOMP_PERM 0x1023
+#define XFEATURE_XTILEDATA 18
+
+typedef uint16_t bf16;
+
+typedef struct {
+    const bf16 *weight; /* packed (in x out) */
+    const float *bias;  /* out */
+    int in, out;
+} Linear;
+
+typedef struct {
+    const float *gamma, *beta;
+    float eps;
+} Norm;
+
+/* One AttentionBlock. source: 0 = its own query pooled by `pool`, 1 = P5 tokens, 2 = P3 tokens pooled. */
+typedef struct {
+    Norm norm1, norm2, norm3, reduce_norm;
+    Linear q, kv, proj, fc1, fc2, reduce;
+    int source, pool;
+} Block;
+
+typedef struct {
+    int dim, heads, hidden;
+    int side3, side4, side5; /* P3, P4, P5 maps are side x side */
+    int fusion_blocks;       /* each: self, P5 and P3 blocks, in that order */
+    const Block *blocks;
+    float *work;             /* workspace of neck_workspace_floats() floats, 64-byte aligned */
+} Neck;
+
+typedef struct {
+    uint8_t palette, start_row, reserved[14];
+    uint16_t colsb[16];
+    uint8_t rows[16];
+} TileConfig;
+
+static int round_up(int value, int step) { return (value + step - 1) / step * step; }
+
+int neck_request_amx(void) { return (int)syscall(SYS_arch_prctl, ARCH_REQ_XCOMP_PERM, XFEATURE_XTILEDATA); }
+
+/* Every tile is 16 rows of 64 bytes: A = 16x32 bf16, B = 16 pairs x 16 columns, C = 16x16 fp32. */
+static void configure_tiles(void) {
+    TileConfig config;
+    memset(&config, 0, sizeof config);
+    config.palette = 1;
+    for (int i = 0; i < 8; i++) {
+        config.rows[i] = 16;
+        config.colsb[i] = 64;
+    }
+    _tile_loadconfig(&config);
+}
+
+/* ---- vector helpers (fp32 x 16) ---- */
+
+static inline __m512 load_bf16(const bf16 *p) {
+    return _mm512_castsi512_ps(_mm512_slli_epi32(_mm512_cvtepu16_epi32(_mm256_loadu_si256((const __m256i *)p)), 16));
+}
+
+static inline void store_bf16(bf16 *p, __m512 v) {
+    _mm256_storeu_si256((__m256i *)p, (__m256i)_mm512_cvtneps_pbh(v));
+}
+
+/* exp(x) as 2^n 2^f, |f| <= 1/2, 2^f by its degree-5 Taylor polynomial (relative error < 3e-6). */
+static inline __m512 exp_fast(__m512 x) {
+    const __m512 t = _mm512_mul_ps(x, _mm512_set1_ps(1.44269504f));
+    const __m512 n = _mm512_roundscale_ps(t, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+    const __m512 f = _mm512_sub_ps(t, n);
+    __m512 p = _mm512_set1_ps(1.33335581e-3f);
+    p = _mm512_fmadd_ps(p, f, _mm512_set1_ps(9.61812911e-3f));
+    p = _mm512_fmadd_ps(p, f, _mm512_set1_ps(5.55041087e-2f));
+    p = _mm512_fmadd_ps(p, f, _mm512_set1_ps(2.40226507e-1f));
+    p = _mm512_fmadd_ps(p, f, _mm512_set1_ps(6.93147181e-1f));
+    p = _mm512_fmadd_ps(p, f, _mm512_set1_ps(1.0f));
+    return _mm512_scalef_ps(p, n);
+}
+
+/* GELU(x) = x Phi(x) = relu(x) - g(|x|) with g(a) = a (1 - Phi(a)), which falls off like a Gaussian.
+ * g is a degree-10 polynomial with g(0) = 0 fitted on [0, 4.25] (beyond, |x| is clamped there):
+ * |error| < 5e-5 everywhere, a tenth of bf16's rounding step at 0.1, in 14 vector operations. */
+static inline __m512 gelu(__m512 x) {
+    const __m512 a = _mm512_min_ps(_mm512_abs_ps(x), _mm512_set1_ps(4.25f));
+    __m512 p = _mm512_set1_ps(-1.57403574e-05f);
+    p = _mm512_fmadd_ps(p, a, _mm512_set1_ps(0.000364947598f));
+    p = _mm512_fmadd_ps(p, a, _mm512_set1_ps(-0.00350571424f));
+    p = _mm512_fmadd_ps(p, a, _mm512_set1_ps(0.0175372902f));
+    p = _mm512_fmadd_ps(p, a, _mm512_set1_ps(-0.0454349592f));
+    p = _mm512_fmadd_ps(p, a, _mm512_set1_ps(0.0428126864f));
+    p = _mm512_fmadd_ps(p, a, _mm512_set1_ps(0.0357588083f));
+    p = _mm512_fmadd_ps(p, a, _mm512_set1_ps(0.0122144781f));
+    p = _mm512_fmadd_ps(p, a, _mm512_set1_ps(-0.401205719f));
+    p = _mm512_fmadd_ps(p, a, _mm512_set1_ps(0.500123262f));
+    return _mm512_fnmadd_ps(p, a, _mm512_max_ps(x, _mm512_setzero_ps()));
+}
+
+static inline float horizontal_sum(__m512 v) { return _mm512_reduce_add_ps(v); }
+
+/* ---- matrix products ---- */
+
+enum Epilogue { TO_BF16, GELU_TO_BF16, TO_F32, ADD_TO_F32 };
+
+/* out[m, n] = epilogue(a[m, :] . W[:, n] + bias[n]) for m < rows (a multiple of 32). */
+static void linear(const bf16 *a, int lda, int rows, const Linear *layer, enum Epilogue epilogue,
+                   void *out, int ldo) {
+    float block[32][32] __attribute__((aligned(64)));
+    const int k_pairs = layer->in / 2;
+    for (int m = 0; m < rows; m += 32) {
+        for (int n = 0; n < layer->out; n += 32) {
+            const bf16 *w0 = layer->weight + (size_t)(n / 16) * k_pairs * 32;
+            const bf16 *w1 = w0 + (size_t)k_pairs * 32;
+            _tile_zero(0);
+            _tile_zero(1);
+            _tile_zero(2);
+            _tile_zero(3);
+            for (int k = 0; k < layer->in; k += 32) {
+                _tile_loadd(4, a + (size_t)m * lda + k, lda * 2);
+                _tile_loadd(5, a + (size_t)(m + 16) * lda + k, lda * 2);
+                _tile_loadd(6, w0 + (size_t)k * 16, 64);
+                _tile_loadd(7, w1 + (size_t)k * 16, 64);
+                _tile_dpbf16ps(0, 4, 6);
+                _tile_dpbf16ps(1, 4, 7);
+                _tile_dpbf16ps(2, 5, 6);
+                _tile_dpbf16ps(3, 5, 7);
+            }
+            _tile_stored(0, &block[0][0], 128);
+            _tile_stored(1, &block[0][16], 128);
+            _tile_stored(2, &block[16][0], 128);
+            _tile_stored(3, &block[16][16], 128);
+            const __m512 bias0 = _mm512_loadu_ps(layer->bias + n), bias1 = _mm512_loadu_ps(layer->bias + n + 16);
+            for (int r = 0; r < 32; r++) {
+                __m512 v0 = _mm512_add_ps(_mm512_load_ps(&block[r][0]), bias0);
+                __m512 v1 = _mm512_add_ps(_mm512_load_ps(&block[r][16]), bias1);
+                size_t at = (size_t)(m + r) * ldo + n;
+                if (epilogue == TO_BF16 || epilogue == GELU_TO_BF16) {
+                    if (epilogue == GELU_TO_BF16) {
+                        v0 = gelu(v0);
+                        v1 = gelu(v1);
+                    }
+                    store_bf16((bf16 *)out + at, v0);
+                    store_bf16((bf16 *)out + at + 16, v1);
+                } else {
+                    float *o = (float *)out + at;
+                    if (epilogue == ADD_TO_F32) {
+                        v0 = _mm512_add_ps(v0, _mm512_loadu_ps(o));
+                        v1 = _mm512_add_ps(v1, _mm512_loadu_ps(o + 16));
+                    }
+                    _mm512_storeu_ps(o, v0);
+                    _mm512_storeu_ps(o + 16, v1);
+                }
+            }
+        }
+    }
+}
+
+/* ---- normalisation and pooling ---- */
+
+/* LayerNorm of fp32 rows (channels a multiple of 16), optionally followed by GELU; bf16 or fp32 out. */
+static void layer_norm(const float *x, int rows, int channels, const Norm *norm, int apply_gelu,
+                       bf16 *out_bf16, float *out_f32) {
+    for (int r = 0; r < rows; r++) {
+        const float *row = x + (size_t)r * channels;
+        __m512 sum = _mm512_setzero_ps();
+        for (int c = 0; c < channels; c += 16) sum = _mm512_add_ps(sum, _mm512_loadu_ps(row + c));
+        const __m512 mean = _mm512_set1_ps(horizontal_sum(sum) / channels);
+        __m512 squares = _mm512_setzero_ps();
+        for (int c = 0; c < channels; c += 16) {
+            __m512 d = _mm512_sub_ps(_mm512_loadu_ps(row + c), mean);
+            squares = _mm512_fmadd_ps(d, d, squares);
+        }
+        const __m512 rstd = _mm512_set1_ps(1.0f / sqrtf(horizontal_sum(squares) / channels + norm->eps));
+        for (int c = 0; c < channels; c += 16) {
+            __m512 v = _mm512_mul_ps(_mm512_sub_ps(_mm512_loadu_ps(row + c), mean), rstd);
+            v = _mm512_fmadd_ps(v, _mm512_loadu_ps(norm->gamma + c), _mm512_loadu_ps(norm->beta + c));
+            if (apply_gelu) v = gelu(v);
+            if (out_bf16) store_bf16(out_bf16 + (size_t)r * channels + c, v);
+            else _mm512_storeu_ps(out_f32 + (size_t)r * channels + c, v);
+        }
+    }
+}
+
+/* Average pooling (kernel = stride = pool, floor mode) of a side x side token map; bf16 out. */
+static void average_pool(const float *x, int side, int channels, int pool, bf16 *out) {
+    const int out_side = side / pool;
+    const __m512 scale = _mm512_set1_ps(1.0f / (pool * pool));
+    for (int i = 0; i < out_side; i++)
+        for (int j = 0; j < out_side; j++)
+            for (int c = 0; c < channels; c += 16) {
+                __m512 sum = _mm512_setzero_ps();
+                for (int a = 0; a < pool; a++)
+                    for (int b = 0; b < pool; b++)
+                        sum = _mm512_add_ps(sum, _mm512_loadu_ps(
+                            x + ((size_t)(i * pool + a) * side + j * pool + b) * channels + c));
+                store_bf16(out + ((size_t)i * out_side + j) * channels + c, _mm512_mul_ps(sum, scale));
+            }
+}
+
+static void bf16_to_f32(const bf16 *x, size_t count, float *out) {
+    for (size_t i = 0; i < count; i += 16) _mm512_storeu_ps(out + i, load_bf16(x + i));
+}
+
+/* ---- attention ---- */
+
+/* K_h^T in VNNI blocks: tile row p of key block nb holds the dimension pair (2p, 2p+1) of 16 keys. */
+static void pack_keys(const bf16 *k, int ld, int keys, int d, uint32_t *packed, int keys16) {
+    for (int key = 0; key < keys16; key++) {
+        uint32_t *column = packed + (size_t)(key / 16) * 256 + key % 16;
+        if (key >= keys) {
+            for (int pair = 0; pair < 16; pair++) column[pair * 16] = 0;
+            continue;
+        }
+        uint32_t row[16] = {0};
+        memcpy(row, k + (size_t)key * ld, d * sizeof(bf16));
+        for (int pair = 0; pair < 16; pair++) column[pair * 16] = row[pair];
+    }
+}
+
+/* V_h in VNNI blocks: for columns [16 half, 16 half + 16), tile row p interleaves keys 2p and 2p + 1. */
+static void pack_values(const bf16 *v, int ld, int keys, int d, bf16 *packed, int keys32) {
+    const __m512i low = _mm512_set_epi16(47, 15, 46, 14, 45, 13, 44, 12, 43, 11, 42, 10, 41, 9, 40, 8,
+                                         39, 7, 38, 6, 37, 5, 36, 4, 35, 3, 34, 2, 33, 1, 32, 0);
+    const __m512i high = _mm512_add_epi16(low, _mm512_set1_epi16(16));
+    const __mmask32 columns = d >= 32 ? 0xffffffffu : (__mmask32)((1u << d) - 1);
+    for (int pair = 0; pair < keys32 / 2; pair++) {
+        const int key = 2 * pair;
+        __m512i even = key < keys ? _mm512_maskz_loadu_epi16(columns, v + (size_t)key * ld) : _mm512_setzero_si512();
+        __m512i odd = key + 1 < keys ? _mm512_maskz_loadu_epi16(columns, v + (size_t)(key + 1) * ld)
+                                     : _mm512_setzero_si512();
+        _mm512_storeu_si512(packed + (size_t)pair * 32, _mm512_permutex2var_epi16(even, low, odd));
+        _mm512_storeu_si512(packed + (size_t)keys32 * 16 + (size_t)pair * 32, _mm512_permutex2var_epi16(even, high, odd));
+    }
+}
+
+/* Row r of p = exp(scale (s - max s)) in bf16, unnormalised; returns 1 / sum of the row. */
+static float softmax_row(const float *s, int keys, int keys16, int keys32, float scale, bf16 *p) {
+    __m512 top = _mm512_set1_ps(-INFINITY);
+    for (int j = 0; j < keys; j += 16) {
+        const __mmask16 valid = keys - j >= 16 ? 0xffff : (__mmask16)((1u << (keys - j)) - 1);
+        top = _mm512_max_ps(top, _mm512_mask_loadu_ps(_mm512_set1_ps(-INFINITY), valid, s + j));
+    }
+    const __m512 shift = _mm512_set1_ps(_mm512_reduce_max_ps(top) * scale), scale16 = _mm512_set1_ps(scale);
+    __m512 total = _mm512_setzero_ps();
+    for (int j = 0; j < keys16; j += 16) {
+        const __mmask16 valid = keys - j >= 16 ? 0xffff : (__mmask16)((1u << (keys - j)) - 1);
+        const __m512 e = _mm512_maskz_mov_ps(valid, exp_fast(_mm512_fmsub_ps(_mm512_loadu_ps(s + j), scale16, shift)));
+        total = _mm512_add_ps(total, e);
+        store_bf16(p + j, e);
+    }
+    for (int j = keys16; j < keys32; j++) p[j] = 0;
+    return 1.0f / horizontal_sum(total);
+}
+
+/* softmax(q_h k_h^T / sqrt d) v_h for every head; q (rows x dim), kv (keys x 2 dim: k | v), bf16. */
+static void attention(const bf16 *q, int rows, const bf16 *kv, int keys, int dim, int heads, bf16 *out,
+                      float *scratch) {
+    const int d = dim / heads, keys16 = round_up(keys, 16), keys32 = round_up(keys, 32);
+    const float scale = 1.0f / sqrtf((float)d);
+    bf16 *k_packed = (bf16 *)scratch;                          /* [keys16/16][16 pairs][16][2] */
+    bf16 *v_packed = k_packed + (size_t)keys16 * 32;           /* [2][keys32/2][16][2] */
+    bf16 *q_block = v_packed + (size_t)keys32 * 32;            /* [16][32] */
+    bf16 *p_block = q_block + 16 * 32;                         /* [16][keys32] */
+    float *scores = (float *)(p_block + (size_t)16 * keys32);  /* [16][keys16] */
+    float *o_block = scores + (size_t)16 * keys16;             /* [16][32] */
+    float inverse[16];
+    memset(q_block, 0, 16 * 32 * sizeof(bf16));
+    for (int h = 0; h < heads; h++) {
+        pack_keys(kv + h * d, 2 * dim, keys, d, (uint32_t *)k_packed, keys16);
+        pack_values(kv + dim + h * d, 2 * dim, keys, d, v_packed, keys32);
+        for (int m = 0; m < rows; m += 16) {
+            if (d == 32) {
+                _tile_loadd(4, q + (size_t)m * dim + h * d, dim * 2);
+            } else {
+                for (int r = 0; r < 16; r++) memcpy(q_block + r * 32, q + (size_t)(m + r) * dim + h * d, d * sizeof(bf16));
+                _tile_loadd(4, q_block, 64);
+            }
+            for (int nb = 0; nb < keys16; nb += 16) {
+                _tile_zero(0);
+                _tile_loadd(6, k_packed + (size_t)nb * 32, 64);
+                _tile_dpbf16ps(0, 4, 6);
+                _tile_stored(0, scores + nb, keys16 * 4);
+            }
+            for (int r = 0; r < 16; r++)
+                inverse[r] = softmax_row(scores + (size_t)r * keys16, keys, keys16, keys32, scale, p_block + (size_t)r * keys32);
+            for (int half = 0; half * 16 < d; half++) {
+                _tile_zero(0);
+                for (int kk = 0; kk < keys32; kk += 32) {
+                    _tile_loadd(4, p_block + kk, keys32 * 2);
+                    _tile_loadd(6, v_packed + (size_t)half * keys32 * 16 + (size_t)kk * 16, 64);
+                    _tile_dpbf16ps(0, 4, 6);
+                }
+                _tile_stored(0, o_block + half * 16, 128);
+            }
+            for (int r = 0; r < 16; r++)
+                for (int half = 0; half * 16 < d; half++) {
+                    const int columns = d - half * 16 < 16 ? d - half * 16 : 16;
+                    const __m512 o = _mm512_mul_ps(_mm512_loadu_ps(o_block + r * 32 + half * 16), _mm512_set1_ps(inverse[r]));
+                    _mm256_mask_storeu_epi16(out + (size_t)(m + r) * dim + h * d + half * 16,
+                                             (__mmask16)((1u << columns) - 1), (__m256i)_mm512_cvtneps_pbh(o));
+                }
+        }
+    }
+}
+
+/* ---- the neck ---- */
+
+typedef struct {
+    int rows4;
+    float *x_block, *x_sum, *x_out, *map, *reduce_f32;
+    bf16 *query, *q, *source, *kv, *attended, *hidden;
+    float *attention_scratch;
+} Work;
+
+/* Sizes of the workspace parts, in floats, each rounded up to a 64-byte line. */
+typedef struct { size_t residual, map, keys, tokens_bf16, source_bf16, kv_bf16, hidden_bf16, scratch; } Sizes;
+
+static size_t line(size_t floats) { return (floats + 15) / 16 * 16; }
+
+static Sizes sizes_of(int dim, int hidden, int side3, int side4, int side5) {
+    const size_t rows4 = round_up(side4 * side4, 32);
+    int keys = side3 * side3;  /* any source has at most as many keys as the largest map */
+    keys = side4 * side4 > keys ? side4 * side4 : keys;
+    keys = side5 * side5 > keys ? side5 * side5 : keys;
+    const size_t keys_pad = round_up(keys, 32);
+    Sizes s;
+    s.residual = line(rows4 * dim);
+    s.map = line((size_t)keys * dim);
+    s.keys = line(keys_pad * dim);
+    s.tokens_bf16 = line(rows4 * dim / 2);
+    s.source_bf16 = line(keys_pad * dim / 2);
+    s.kv_bf16 = line(keys_pad * dim);
+    s.hidden_bf16 = line(rows4 * hidden / 2);
+    /* packed k and v, a query block, a probability block, scores and an output block */
+    s.scratch = line(keys_pad * 16 + keys_pad * 16 + 256 + keys_pad * 8 + keys_pad * 16 + 512);
+    return s;
+}
+
+size_t neck_workspace_floats(int dim, int hidden, int side3, int side4, int side5) {
+    Sizes s = sizes_of(dim, hidden, side3, side4, side5);
+    return 3 * s.residual + s.map + s.keys + 3 * s.tokens_bf16 + s.source_bf16 + s.kv_bf16 + s.hidden_bf16
+           + s.scratch;
+}
+
+static Work carve(const Neck *neck) {
+    Sizes s = sizes_of(neck->dim, neck->hidden, neck->side3, neck->side4, neck->side5);
+    Work w;
+    float *at = neck->work;
+    w.rows4 = round_up(neck->side4 * neck->side4, 32);
+    w.x_block = at; at += s.residual;
+    w.x_sum = at; at += s.residual;
+    w.x_out = at; at += s.residual;
+    w.map = at; at += s.map;
+    w.reduce_f32 = at; at += s.keys;
+    w.query = (bf16 *)at; at += s.tokens_bf16;
+    w.q = (bf16 *)at; at += s.tokens_bf16;
+    w.attended = (bf16 *)at; at += s.tokens_bf16;
+    w.source = (bf16 *)at; at += s.source_bf16;
+    w.kv = (bf16 *)at; at += s.kv_bf16;
+    w.hidden = (bf16 *)at; at += s.hidden_bf16;
+    w.attention_scratch = at;
+    return w;
+}
+
+/* The key/value source of a block, as bf16 rows in w->source; returns the number of keys. */
+static int block_source(const Neck *neck, const Block *b, const float *p3, const float *t5, Work *w) {
+    const int dim = neck->dim;
+    int keys;
+    if (b->source == 1) {
+        keys = neck->side5 * neck->side5;
+        layer_norm(t5, keys, dim, &b->norm3, 0, w->source, NULL);
+    } else {
+        int side = b->source == 0 ? neck->side4 : neck->side3;
+        const float *map = w->map;
+        if (b->source == 0) {
+            bf16_to_f32(w->query, (size_t)side * side * dim, w->map);  /* the block's own query */
+        } else {
+            layer_norm(p3, side * side, dim, &b->norm3, 0, NULL, w->map);
+        }
+        if (b->pool == 1) {
+            keys = side * side;
+            for (int r = 0; r < keys; r++)
+                for (int c = 0; c < dim; c += 16) store_bf16(w->source + (size_t)r * dim + c, _mm512_loadu_ps(map + (size_t)r * dim + c));
+            return keys;
+        }
+        const int out_side = side / b->pool;
+        keys = out_side * out_side;
+        average_pool(map, side, dim, b->pool, w->source);
+        linear(w->source, dim, round_up(keys, 32), &b->reduce, TO_F32, w->reduce_f32, dim);
+        layer_norm(w->reduce_f32, keys, dim, &b->reduce_norm, 1, w->source, NULL);
+    }
+    return keys;
+}
+
+/* out = block(x); x and out are fp32 (rows4 x dim); out may not alias x. */
+static void run_block(const Neck *neck, const Block *b, const float *x, const float *p3, const float *t5,
+                      float *out, Work *w) {
+    const int dim = neck->dim, tokens = neck->side4 * neck->side4;
+    layer_norm(x, tokens, dim, &b->norm1, 0, w->query, NULL);
+    int keys = block_source(neck, b, p3, t5, w);
+    linear(w->query, dim, w->rows4, &b->q, TO_BF16, w->q, dim);
+    linear(w->source, dim, round_up(keys, 32), &b->kv, TO_BF16, w->kv, 2 * dim);
+    attention(w->q, w->rows4, w->kv, keys, dim, neck->heads, w->attended, w->attention_scratch);
+    memcpy(out, x, (size_t)w->rows4 * dim * sizeof(float));
+    linear(w->attended, dim, w->rows4, &b->proj, ADD_TO_F32, out, dim);
+    layer_norm(out, tokens, dim, &b->norm2, 0, w->query, NULL);
+    linear(w->query, dim, w->rows4, &b->fc1, GELU_TO_BF16, w->hidden, neck->hidden);
+    linear(w->hidden, neck->hidden, w->rows4, &b->fc2, ADD_TO_F32, out, dim);
+}
+
+/* p3 (side3^2 x dim), t4 (side4^2 x dim), t5 (side5^2 x dim) fp32 tokens -> out (side4^2 x dim) fp32. */
+int neck_forward(const Neck *neck, const float *p3, const float *t4, const float *t5, float *out) {
+    configure_tiles();
+    Work w = carve(neck);
+    const int dim = neck->dim, tokens = neck->side4 * neck->side4;
+    const size_t size = (size_t)w.rows4 * dim;
+    memset(w.x_block, 0, size * sizeof(float));
+    memcpy(w.x_block, t4, (size_t)tokens * dim * sizeof(float));
+    /* padded rows must stay finite through LayerNorm: zero them everywhere once */
+    memset(w.query, 0, size * sizeof(bf16));
+    for (int f = 0; f < neck->fusion_blocks; f++) {
+        const Block *blocks = neck->blocks + 3 * f;
+        run_block(neck, &blocks[0], w.x_block, p3, t5, w.x_sum, &w);
+        for (int i = 1; i < 3; i++) {
+            run_block(neck, &blocks[i], w.x_block, p3, t5, w.x_out, &w);
+            for (size_t j = 0; j < size; j += 16)
+                _mm512_storeu_ps(w.x_sum + j, _mm512_add_ps(_mm512_loadu_ps(w.x_sum + j), _mm512_loadu_ps(w.x_out + j)));
+        }
+        run_block(neck, &blocks[0], w.x_sum, p3, t5, w.x_out, &w);
+        run_block(neck, &blocks[0], w.x_out, p3, t5, w.x_block, &w);
+    }
+    memcpy(out, w.x_block, (size_t)tokens * dim * sizeof(float));
+    _tile_release();
+    return 0;
+}
