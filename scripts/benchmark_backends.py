@@ -27,7 +27,8 @@ from siamtpn_core.tracker import class_scores
 SEQUENCES = pathlib.Path(__file__).resolve().parents[2] / 'shared' / 'data' / 'sequences'
 CONFIGS = [('torch', 'fp32', 'official'), ('onnxruntime', 'fp32', 'official'),
            ('openvino', 'fp32', 'official'), ('openvino', 'bf16', 'official'),
-           ('openvino', 'fp32', 'warp'), ('openvino', 'bf16', 'warp')]
+           ('openvino', 'fp32', 'warp'), ('openvino', 'bf16', 'warp'),
+           ('amx', 'bf16', 'official'), ('amx', 'bf16', 'warp')]
 
 
 def load_frames(per_sequence: int) -> List[Tuple[np.ndarray, List]]:
@@ -52,7 +53,8 @@ class Candidate:
         self.backend, self.crop = backend, crop
         self.tracker = Tracker.from_checkpoint(weights, backend=backend, precision=precision, threads=threads,
                                                search_size=size, crop=crop)
-        self.precision = self.tracker.backend.precision
+        # What really ran: 'amx' runs 'openvino' on CPUs without AMX, bf16 runs fp32 without bf16.
+        self.backend, self.precision = self.tracker.backend.name, self.tracker.backend.precision
         self.times: List[float] = []
         self.boxes: List[Tuple[float, ...]] = []
         self.scores: List[np.ndarray] = []

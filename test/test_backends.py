@@ -1,6 +1,7 @@
 """Fast backends (onnxruntime, openvino): official equivalence within their precision, cache, clear errors."""
 import builtins
 import json
+import warnings
 
 import cv2
 import numpy as np
@@ -66,9 +67,12 @@ def test_fp32_backends_reproduce_the_official_trace(reference_dir, reference_che
     assert score_error < 1e-4 and state_error < 0.01, (score_error, state_error)
 
 
-def test_bf16_score_map_error_on_the_official_trace(reference_dir, reference_checkpoint):
+@pytest.mark.parametrize('backend', ['openvino', 'amx'])
+def test_bf16_score_map_error_on_the_official_trace(reference_dir, reference_checkpoint, backend):
     _needs('openvino')
-    tracker, score_error, _ = _run_trace(reference_dir, reference_checkpoint, 'openvino', 'bf16')
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', RuntimeWarning)  # 'amx' runs 'openvino' on CPUs without AMX
+        tracker, score_error, _ = _run_trace(reference_dir, reference_checkpoint, backend, 'bf16')
     # bf16 where the CPU has it (then the score map stays close); fp32, reported as such, elsewhere.
     assert tracker.backend.precision in ('bf16', 'fp32')
     assert score_error < (0.05 if tracker.backend.precision == 'bf16' else 1e-4), score_error
@@ -100,23 +104,26 @@ def test_stale_or_corrupt_cache_is_rebuilt(project_checkpoint, tmp_path, monkeyp
     model = load_model(str(project_checkpoint))
     paths, exported = exported_graphs(model, 80, 256)
     assert exported
-    assert exported_graphs(model, 80, 256)[2] is False          # a valid entry is reused
+    assert exported_graphs(model, 80, 256)[1] is False          # a valid entry is reused
     with open(paths['search'], 'r+b') as handle:                        # corrupt the search graph
         handle.seek(200)
         handle.write(b'\0' * 64)
-    assert exported_graphs(model, 80, 256)[2] is True           # detected and rebuilt
+    assert exported_graphs(model, 80, 256)[1] is True           # detected and rebuilt
     meta = tmp_path / next(p.name for p in tmp_path.iterdir() if p.name.endswith('-s256-whole')) / 'meta.json'
     meta.write_text(meta.read_text().replace('"opset": 17', '"opset": 11'))   # stale key
-    assert exported_graphs(model, 80, 256)[2] is True
+    assert exported_graphs(model, 80, 256)[1] is True
     engine = create_backend('onnxruntime', model, 'fp32', 80, 256)
     engine.set_template(np.zeros((80, 80, 3), np.uint8))
     cls, box = engine.search(np.zeros((256, 256, 3), np.uint8))
     assert cls.shape == (256, 2) and box.shape == (256, 4)
 
 
-def test_openvino_refuses_a_crop_of_another_size(project_checkpoint):
+@pytest.mark.parametrize('backend, precision', [('openvino', 'fp32'), ('amx', 'bf16')])
+def test_openvino_refuses_a_crop_of_another_size(project_checkpoint, backend, precision):
     _needs('openvino')
-    engine = create_backend('openvino', load_model(str(project_checkpoint)), 'fp32', 80, 256, threads=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', RuntimeWarning)
+        engine = create_backend(backend, load_model(str(project_checkpoint)), precision, 80, 256, threads=1)
     with pytest.raises(SiamTPNError, match='built for 80x80'):
         engine.set_template(np.zeros((96, 96, 3), np.uint8))
     with pytest.raises(SiamTPNError, match='built for 80x80'):

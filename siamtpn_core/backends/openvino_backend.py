@@ -41,12 +41,12 @@ class CompiledGraphs:
                         'ENABLE_HYPER_THREADING': False}
 
     def compile(self, path: str):
-        """The compiled model of an ONNX file."""
+        """Compile an ONNX file."""
         return self._core.compile_model(self._core.read_model(path), 'CPU', self._config)
 
     @staticmethod
     def precision_of(compiled) -> str:
-        """What the plugin really runs: bf16 falls back to f32 on CPUs without bf16 support."""
+        """Name the precision the plugin really runs: bf16 falls back to f32 without bf16 support."""
         return _precision_name(compiled.get_property('INFERENCE_PRECISION_HINT'))
 
     def request_with_input(self, compiled, shape: Tuple[int, ...], dtype=np.uint8):

@@ -451,3 +451,12 @@ int neck_forward(const Neck *neck, const float *p3, const float *t4, const float
     _tile_release();
     return 0;
 }
+
+/* The vector functions on their own, for tests (count a multiple of 16). */
+void neck_gelu(const float *x, float *out, int count) {
+    for (int i = 0; i < count; i += 16) _mm512_storeu_ps(out + i, gelu(_mm512_loadu_ps(x + i)));
+}
+
+void neck_exp(const float *x, float *out, int count) {
+    for (int i = 0; i < count; i += 16) _mm512_storeu_ps(out + i, exp_fast(_mm512_loadu_ps(x + i)));
+}

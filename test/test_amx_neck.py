@@ -1,0 +1,109 @@
+"""The AMX neck kernel against the reference neck, and the 'amx' backend against the fp32 reference."""
+import ctypes
+import warnings
+
+import numpy as np
+import pytest
+import torch
+
+from siamtpn_core import load_model, SiamTPNError, Tracker
+from siamtpn_core.backends import create_backend
+from siamtpn_core.checkpoint import DEMO_MODEL
+from siamtpn_core.evaluation.metrics import iou
+from siamtpn_core.kernels import amx_neck
+from siamtpn_core.kernels.build import load_library
+from siamtpn_core.models.config import PRESETS
+from siamtpn_core.models.siamtpn import SiamTPN
+from siamtpn_core.synthetic import ProceduralSequence
+
+needs_amx = pytest.mark.skipif(not amx_neck.amx_available(),
+                               reason=f'CPU lacks {", ".join(amx_neck.missing_flags())}')
+
+
+@pytest.fixture(autouse=True)
+def _private_cache(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv('SIAMTPN_CACHE', str(tmp_path_factory.getbasetemp() / 'siamtpn_cache'))
+
+
+def _lateral_tokens(model: SiamTPN, size: int):
+    torch.manual_seed(1)
+    with torch.no_grad():
+        features = list(model.backbone(torch.randn(1, 3, size, size)))
+        fused = model.fpn(features)
+        maps = [conv(f) for conv, f in zip(model.fpn.bottleneck, features)]
+    tokens = [m[0].flatten(1).T.contiguous().numpy() for m in maps]
+    return tokens, [m.shape[-1] for m in maps], fused[0].flatten(1).T.numpy()
+
+
+@needs_amx
+@pytest.mark.parametrize('preset', ['official', 'demo'])
+@pytest.mark.parametrize('size', [256, 320])  # 320: 400 tokens and 100 keys, neither a multiple of 32
+def test_amx_neck_matches_the_reference_neck(preset, size):
+    torch.manual_seed(0)
+    model = SiamTPN(PRESETS[preset]).eval()
+    tokens, sides, expected = _lateral_tokens(model, size)
+    out = amx_neck.AmxNeck(model.fpn, sides)(*tokens)
+    relative = np.linalg.norm(out - expected) / np.linalg.norm(expected)
+    # bf16 products: ~0.2 % relative error through the ten blocks
+    assert relative < 5e-3 and np.abs(out - expected).max() < 0.05, (relative, np.abs(out - expected).max())
+
+
+@needs_amx
+def test_amx_neck_refuses_tokens_of_another_size():
+    model = SiamTPN(PRESETS['demo']).eval()
+    tokens, sides, _ = _lateral_tokens(model, 256)
+    neck = amx_neck.AmxNeck(model.fpn, sides)
+    with pytest.raises(SiamTPNError, match='built for 16x16'):
+        neck(tokens[0], tokens[1][:200], tokens[2])
+
+
+@needs_amx
+def test_vector_gelu_and_exp_are_accurate():
+    library = load_library(amx_neck.SOURCE)
+    x = np.linspace(-12, 12, 160000, dtype=np.float32)
+    out = np.empty_like(x)
+    pointer = ctypes.c_void_p
+    library.neck_gelu(pointer(x.ctypes.data), pointer(out.ctypes.data), x.size)
+    exact = (torch.nn.functional.gelu(torch.from_numpy(x).double())).numpy()
+    assert np.abs(out - exact).max() < 1e-4
+    negative = np.linspace(-80, 0, 160000, dtype=np.float32)
+    library.neck_exp(pointer(negative.ctypes.data), pointer(out.ctypes.data), negative.size)
+    assert np.abs(out / np.exp(negative.astype(np.float64)) - 1).max() < 1e-5
+
+
+@needs_amx
+def test_amx_backend_boxes_agree_with_the_fp32_reference():
+    """Teacher-forced frames of a generated sequence, the trained demo model (random weights cannot tell)."""
+    sequence = ProceduralSequence(5, length=41, size=(480, 640))
+    frames = [sequence.frame(i) for i in range(41)]
+    trackers = [Tracker.from_checkpoint(str(DEMO_MODEL), backend=name, precision=precision)
+                for name, precision in (('torch', 'fp32'), ('amx', 'bf16'))]
+    assert trackers[1].backend.name == 'amx' and trackers[1].settings()['precision'] == 'bf16'
+    for tracker in trackers:
+        tracker.init(frames[0].image, frames[0].box_xywh)
+    boxes = [], []
+    for previous, frame in zip(frames, frames[1:]):
+        if not previous.visible:
+            continue
+        for tracker, out in zip(trackers, boxes):
+            out.append(tracker.track(frame.image, prior_xywh=previous.box_xywh).box_xywh)
+    agreement = iou(np.array(boxes[0]), np.array(boxes[1]))
+    assert len(agreement) >= 30 and np.mean(agreement >= 0.95) >= 0.9, np.round(agreement, 3)
+
+
+def test_amx_backend_runs_openvino_on_a_cpu_without_amx(project_checkpoint, monkeypatch):
+    pytest.importorskip('openvino')
+    monkeypatch.setattr(amx_neck, 'cpu_flags', lambda: {'avx512f'})
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter('always')
+        engine = create_backend('amx', load_model(str(project_checkpoint)), 'bf16', 80, 256)
+    assert engine.name == 'openvino'
+    assert any('amx_tile' in str(w.message) for w in caught)
+
+
+@needs_amx
+def test_a_failing_compiler_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setenv('SIAMTPN_CACHE', str(tmp_path))  # no build cached there
+    monkeypatch.setenv('CC', 'false')
+    with pytest.raises(SiamTPNError, match='compiling neck_amx.c failed'):
+        load_library(amx_neck.SOURCE)
