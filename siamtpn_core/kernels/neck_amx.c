@@ -118,17 +118,21 @@ static inline float horizontal_sum(__m512 v) { return _mm512_reduce_add_ps(v); }
 
 /* ---- matrix products ---- */
 
-enum Epilogue { TO_BF16, GELU_TO_BF16, TO_F32, ADD_TO_F32 };
+/* With v = a . W + bias: TO_BF16 out = v; GELU_TO_BF16 out = GELU(v); TO_F32 out = v;
+ * ADD_TO_F32 out = residual + v; ACCUMULATE_F32 out += residual + v (fp32 outs, out may be residual). */
+enum Epilogue { TO_BF16, GELU_TO_BF16, TO_F32, ADD_TO_F32, ACCUMULATE_F32 };
 
-/* out[m, n] = epilogue(a[m, :] . W[:, n] + bias[n]) for m < rows (a multiple of 32). */
+/* out[m, n] = epilogue(a[m, :] . W[:, n] + bias[n]) for m < rows (a multiple of 32).
+ * Column blocks outside, row blocks inside: each 32-column panel of W is read from memory once and
+ * then served from L1, while the activations (smaller than the weights) come from L2. */
 static void linear(const bf16 *a, int lda, int rows, const Linear *layer, enum Epilogue epilogue,
-                   void *out, int ldo) {
+                   void *out, int ldo, const float *residual) {
     float block[32][32] __attribute__((aligned(64)));
     const int k_pairs = layer->in / 2;
-    for (int m = 0; m < rows; m += 32) {
-        for (int n = 0; n < layer->out; n += 32) {
-            const bf16 *w0 = layer->weight + (size_t)(n / 16) * k_pairs * 32;
-            const bf16 *w1 = w0 + (size_t)k_pairs * 32;
+    for (int n = 0; n < layer->out; n += 32) {
+        const bf16 *w0 = layer->weight + (size_t)(n / 16) * k_pairs * 32;
+        const bf16 *w1 = w0 + (size_t)k_pairs * 32;
+        for (int m = 0; m < rows; m += 32) {
             _tile_zero(0);
             _tile_zero(1);
             _tile_zero(2);
@@ -161,7 +165,11 @@ static void linear(const bf16 *a, int lda, int rows, const Linear *layer, enum E
                     store_bf16((bf16 *)out + at + 16, v1);
                 } else {
                     float *o = (float *)out + at;
-                    if (epilogue == ADD_TO_F32) {
+                    if (epilogue != TO_F32) {
+                        v0 = _mm512_add_ps(v0, _mm512_loadu_ps(residual + at));
+                        v1 = _mm512_add_ps(v1, _mm512_loadu_ps(residual + at + 16));
+                    }
+                    if (epilogue == ACCUMULATE_F32) {
                         v0 = _mm512_add_ps(v0, _mm512_loadu_ps(o));
                         v1 = _mm512_add_ps(v1, _mm512_loadu_ps(o + 16));
                     }
@@ -175,7 +183,8 @@ static void linear(const bf16 *a, int lda, int rows, const Linear *layer, enum E
 
 /* ---- normalisation and pooling ---- */
 
-/* LayerNorm of fp32 rows (channels a multiple of 16), optionally followed by GELU; bf16 or fp32 out. */
+/* LayerNorm of fp32 rows (channels a multiple of 16; no affine when norm->gamma is NULL), optionally
+ * followed by GELU; bf16 or fp32 out. */
 static void layer_norm(const float *x, int rows, int channels, const Norm *norm, int apply_gelu,
                        bf16 *out_bf16, float *out_f32) {
     for (int r = 0; r < rows; r++) {
@@ -191,7 +200,7 @@ static void layer_norm(const float *x, int rows, int channels, const Norm *norm,
         const __m512 rstd = _mm512_set1_ps(1.0f / sqrtf(horizontal_sum(squares) / channels + norm->eps));
         for (int c = 0; c < channels; c += 16) {
             __m512 v = _mm512_mul_ps(_mm512_sub_ps(_mm512_loadu_ps(row + c), mean), rstd);
-            v = _mm512_fmadd_ps(v, _mm512_loadu_ps(norm->gamma + c), _mm512_loadu_ps(norm->beta + c));
+            if (norm->gamma) v = _mm512_fmadd_ps(v, _mm512_loadu_ps(norm->gamma + c), _mm512_loadu_ps(norm->beta + c));
             if (apply_gelu) v = gelu(v);
             if (out_bf16) store_bf16(out_bf16 + (size_t)r * channels + c, v);
             else _mm512_storeu_ps(out_f32 + (size_t)r * channels + c, v);
@@ -199,8 +208,9 @@ static void layer_norm(const float *x, int rows, int channels, const Norm *norm,
     }
 }
 
-/* Average pooling (kernel = stride = pool, floor mode) of a side x side token map; bf16 out. */
-static void average_pool(const float *x, int side, int channels, int pool, bf16 *out) {
+/* Average pooling (kernel = stride = pool, floor mode) of a side x side token map, fp32 or bf16 in
+ * (the other pointer NULL), fp32 out. */
+static void average_pool(const float *x_f32, const bf16 *x_bf16, int side, int channels, int pool, float *out) {
     const int out_side = side / pool;
     const __m512 scale = _mm512_set1_ps(1.0f / (pool * pool));
     for (int i = 0; i < out_side; i++)
@@ -208,15 +218,22 @@ static void average_pool(const float *x, int side, int channels, int pool, bf16 
             for (int c = 0; c < channels; c += 16) {
                 __m512 sum = _mm512_setzero_ps();
                 for (int a = 0; a < pool; a++)
-                    for (int b = 0; b < pool; b++)
-                        sum = _mm512_add_ps(sum, _mm512_loadu_ps(
-                            x + ((size_t)(i * pool + a) * side + j * pool + b) * channels + c));
-                store_bf16(out + ((size_t)i * out_side + j) * channels + c, _mm512_mul_ps(sum, scale));
+                    for (int b = 0; b < pool; b++) {
+                        const size_t at = ((size_t)(i * pool + a) * side + j * pool + b) * channels + c;
+                        sum = _mm512_add_ps(sum, x_f32 ? _mm512_loadu_ps(x_f32 + at) : load_bf16(x_bf16 + at));
+                    }
+                _mm512_storeu_ps(out + ((size_t)i * out_side + j) * channels + c, _mm512_mul_ps(sum, scale));
             }
 }
 
-static void bf16_to_f32(const bf16 *x, size_t count, float *out) {
-    for (size_t i = 0; i < count; i += 16) _mm512_storeu_ps(out + i, load_bf16(x + i));
+/* out = x * gamma + beta per channel (norm NULL: out = x), rounded to bf16. */
+static void affine_to_bf16(const float *x, int rows, int channels, const Norm *norm, bf16 *out) {
+    for (int r = 0; r < rows; r++)
+        for (int c = 0; c < channels; c += 16) {
+            __m512 v = _mm512_loadu_ps(x + (size_t)r * channels + c);
+            if (norm) v = _mm512_fmadd_ps(v, _mm512_loadu_ps(norm->gamma + c), _mm512_loadu_ps(norm->beta + c));
+            store_bf16(out + (size_t)r * channels + c, v);
+        }
 }
 
 /* ---- attention ---- */
@@ -325,7 +342,8 @@ static void attention(const bf16 *q, int rows, const bf16 *kv, int keys, int dim
 
 typedef struct {
     int rows4;
-    float *x_block, *x_sum, *x_out, *map, *reduce_f32;
+    float *x_block, *x_sum, *x_out, *map, *reduce_f32, *p3_pooled;
+    int p3_pool;  /* pool of the normalised, pooled P3 in p3_pooled; 0: none yet this frame */
     bf16 *query, *q, *source, *kv, *attended, *hidden;
     float *attention_scratch;
 } Work;
@@ -356,7 +374,7 @@ static Sizes sizes_of(int dim, int hidden, int side3, int side4, int side5) {
 
 size_t neck_workspace_floats(int dim, int hidden, int side3, int side4, int side5) {
     Sizes s = sizes_of(dim, hidden, side3, side4, side5);
-    return 3 * s.residual + s.map + s.keys + 3 * s.tokens_bf16 + s.source_bf16 + s.kv_bf16 + s.hidden_bf16
+    return 3 * s.residual + s.map + 2 * s.keys + 3 * s.tokens_bf16 + s.source_bf16 + s.kv_bf16 + s.hidden_bf16
            + s.scratch;
 }
 
@@ -370,6 +388,8 @@ static Work carve(const Neck *neck) {
     w.x_out = at; at += s.residual;
     w.map = at; at += s.map;
     w.reduce_f32 = at; at += s.keys;
+    w.p3_pooled = at; at += s.keys;
+    w.p3_pool = 0;
     w.query = (bf16 *)at; at += s.tokens_bf16;
     w.q = (bf16 *)at; at += s.tokens_bf16;
     w.attended = (bf16 *)at; at += s.tokens_bf16;
@@ -380,50 +400,58 @@ static Work carve(const Neck *neck) {
     return w;
 }
 
-/* The key/value source of a block, as bf16 rows in w->source; returns the number of keys. */
-static int block_source(const Neck *neck, const Block *b, const float *p3, const float *t5, Work *w) {
+/* The key/value source of a block as bf16 rows; returns the number of keys.
+ * P3's LayerNorm is taken once per frame without its affine part, then pooled: pool(gamma x + beta) =
+ * gamma pool(x) + beta, so each P3 block only applies its own gamma and beta to the pooled tokens. */
+static int block_source(const Neck *neck, const Block *b, const float *p3, const float *t5, Work *w,
+                        const bf16 **source) {
     const int dim = neck->dim;
-    int keys;
+    *source = w->source;
     if (b->source == 1) {
-        keys = neck->side5 * neck->side5;
+        const int keys = neck->side5 * neck->side5;
         layer_norm(t5, keys, dim, &b->norm3, 0, w->source, NULL);
-    } else {
-        int side = b->source == 0 ? neck->side4 : neck->side3;
-        const float *map = w->map;
-        if (b->source == 0) {
-            bf16_to_f32(w->query, (size_t)side * side * dim, w->map);  /* the block's own query */
-        } else {
-            layer_norm(p3, side * side, dim, &b->norm3, 0, NULL, w->map);
-        }
-        if (b->pool == 1) {
-            keys = side * side;
-            for (int r = 0; r < keys; r++)
-                for (int c = 0; c < dim; c += 16) store_bf16(w->source + (size_t)r * dim + c, _mm512_loadu_ps(map + (size_t)r * dim + c));
-            return keys;
-        }
-        const int out_side = side / b->pool;
-        keys = out_side * out_side;
-        average_pool(map, side, dim, b->pool, w->source);
-        linear(w->source, dim, round_up(keys, 32), &b->reduce, TO_F32, w->reduce_f32, dim);
-        layer_norm(w->reduce_f32, keys, dim, &b->reduce_norm, 1, w->source, NULL);
+        return keys;
     }
+    if (b->source == 0 && b->pool == 1) {
+        *source = w->query;
+        return neck->side4 * neck->side4;
+    }
+    const int side = b->source == 0 ? neck->side4 : neck->side3, out_side = side / b->pool;
+    const int keys = out_side * out_side;
+    if (b->source == 0) {
+        average_pool(NULL, w->query, side, dim, b->pool, w->reduce_f32);
+        affine_to_bf16(w->reduce_f32, keys, dim, NULL, w->source);
+    } else {
+        if (w->p3_pool != b->pool) {
+            const Norm plain = {NULL, NULL, b->norm3.eps};
+            layer_norm(p3, side * side, dim, &plain, 0, NULL, w->map);
+            average_pool(w->map, NULL, side, dim, b->pool, w->p3_pooled);
+            w->p3_pool = b->pool;
+        }
+        affine_to_bf16(w->p3_pooled, keys, dim, &b->norm3, w->source);
+    }
+    if (b->pool == 1) return keys;
+    linear(w->source, dim, round_up(keys, 32), &b->reduce, TO_F32, w->reduce_f32, dim, NULL);
+    layer_norm(w->reduce_f32, keys, dim, &b->reduce_norm, 1, w->source, NULL);
     return keys;
 }
 
-/* out = block(x); x and out are fp32 (rows4 x dim); out may not alias x. */
+/* block(x): into out, or (accumulate) added to out; x and out are fp32 (rows4 x dim), distinct. */
 static void run_block(const Neck *neck, const Block *b, const float *x, const float *p3, const float *t5,
-                      float *out, Work *w) {
+                      float *out, int accumulate, Work *w) {
     const int dim = neck->dim, tokens = neck->side4 * neck->side4;
+    const bf16 *source;
     layer_norm(x, tokens, dim, &b->norm1, 0, w->query, NULL);
-    int keys = block_source(neck, b, p3, t5, w);
-    linear(w->query, dim, w->rows4, &b->q, TO_BF16, w->q, dim);
-    linear(w->source, dim, round_up(keys, 32), &b->kv, TO_BF16, w->kv, 2 * dim);
+    const int keys = block_source(neck, b, p3, t5, w, &source);
+    linear(w->query, dim, w->rows4, &b->q, TO_BF16, w->q, dim, NULL);
+    linear(source, dim, round_up(keys, 32), &b->kv, TO_BF16, w->kv, 2 * dim, NULL);
     attention(w->q, w->rows4, w->kv, keys, dim, neck->heads, w->attended, w->attention_scratch);
-    memcpy(out, x, (size_t)w->rows4 * dim * sizeof(float));
-    linear(w->attended, dim, w->rows4, &b->proj, ADD_TO_F32, out, dim);
-    layer_norm(out, tokens, dim, &b->norm2, 0, w->query, NULL);
-    linear(w->query, dim, w->rows4, &b->fc1, GELU_TO_BF16, w->hidden, neck->hidden);
-    linear(w->hidden, neck->hidden, w->rows4, &b->fc2, ADD_TO_F32, out, dim);
+    float *attended = accumulate ? w->x_out : out;  /* x + attention */
+    linear(w->attended, dim, w->rows4, &b->proj, ADD_TO_F32, attended, dim, x);
+    layer_norm(attended, tokens, dim, &b->norm2, 0, w->query, NULL);
+    linear(w->query, dim, w->rows4, &b->fc1, GELU_TO_BF16, w->hidden, neck->hidden, NULL);
+    linear(w->hidden, neck->hidden, w->rows4, &b->fc2, accumulate ? ACCUMULATE_F32 : ADD_TO_F32, out, dim,
+           attended);
 }
 
 /* p3 (side3^2 x dim), t4 (side4^2 x dim), t5 (side5^2 x dim) fp32 tokens -> out (side4^2 x dim) fp32. */
@@ -438,14 +466,11 @@ int neck_forward(const Neck *neck, const float *p3, const float *t4, const float
     memset(w.query, 0, size * sizeof(bf16));
     for (int f = 0; f < neck->fusion_blocks; f++) {
         const Block *blocks = neck->blocks + 3 * f;
-        run_block(neck, &blocks[0], w.x_block, p3, t5, w.x_sum, &w);
-        for (int i = 1; i < 3; i++) {
-            run_block(neck, &blocks[i], w.x_block, p3, t5, w.x_out, &w);
-            for (size_t j = 0; j < size; j += 16)
-                _mm512_storeu_ps(w.x_sum + j, _mm512_add_ps(_mm512_loadu_ps(w.x_sum + j), _mm512_loadu_ps(w.x_out + j)));
-        }
-        run_block(neck, &blocks[0], w.x_sum, p3, t5, w.x_out, &w);
-        run_block(neck, &blocks[0], w.x_out, p3, t5, w.x_block, &w);
+        run_block(neck, &blocks[0], w.x_block, p3, t5, w.x_sum, 0, &w);
+        run_block(neck, &blocks[1], w.x_block, p3, t5, w.x_sum, 1, &w);
+        run_block(neck, &blocks[2], w.x_block, p3, t5, w.x_sum, 1, &w);
+        run_block(neck, &blocks[0], w.x_sum, p3, t5, w.x_out, 0, &w);
+        run_block(neck, &blocks[0], w.x_out, p3, t5, w.x_block, 0, &w);
     }
     memcpy(out, w.x_block, (size_t)tokens * dim * sizeof(float));
     _tile_release();
