@@ -42,6 +42,7 @@ def test_amx_neck_matches_the_reference_neck(preset, size):
     torch.manual_seed(0)
     model = SiamTPN(PRESETS[preset]).eval()
     tokens, sides, expected = _lateral_tokens(model, size)
+    assert tuple(sides) == model.config.pyramid_sizes(size)  # what the backend builds the neck for
     out = amx_neck.AmxNeck(model.fpn, sides)(*tokens)
     relative = np.linalg.norm(out - expected) / np.linalg.norm(expected)
     # bf16 products: ~0.2 % relative error through the ten blocks
@@ -102,8 +103,12 @@ def test_amx_backend_runs_openvino_on_a_cpu_without_amx(project_checkpoint, monk
 
 
 @needs_amx
-def test_a_failing_compiler_is_a_clear_error(tmp_path, monkeypatch):
+def test_a_failing_compiler_is_a_clear_error_and_openvino_runs(project_checkpoint, tmp_path, monkeypatch):
+    pytest.importorskip('openvino')
     monkeypatch.setenv('SIAMTPN_CACHE', str(tmp_path))  # no build cached there
     monkeypatch.setenv('CC', 'false')
     with pytest.raises(SiamTPNError, match='compiling neck_amx.c failed'):
         load_library(amx_neck.SOURCE)
+    with pytest.warns(RuntimeWarning, match='compiling neck_amx.c failed'):
+        engine = create_backend('amx', load_model(str(project_checkpoint)), 'bf16', 80, 256)
+    assert engine.name == 'openvino'

@@ -112,16 +112,21 @@ def test_unusable_backend_or_precision_exit_non_zero(ros_env, project_checkpoint
     assert process.returncode != 0 and message in output
 
 
-def test_openvino_backend_runs_in_the_node_and_timing_says_so(ros_env, project_checkpoint):
+@pytest.mark.parametrize('backend, precision', [('openvino', 'fp32'), ('amx', 'bf16')])
+def test_fast_backends_run_in_the_node_and_timing_says_which(ros_env, project_checkpoint, backend, precision):
     pytest.importorskip('openvino')
-    node = TrackerUnderTest(ros_env, project_checkpoint, backend='openvino')
+    from siamtpn_core.kernels.amx_neck import amx_available
+    # without AMX, 'amx' runs OpenVINO, in bf16 where the CPU has it: timing must say what really ran
+    expected = (backend, precision) if backend != 'amx' or amx_available() else ('openvino', None)
+    node = TrackerUnderTest(ros_env, project_checkpoint, backend=backend, precision=precision)
     try:
         frames, boxes = moving_square_sequence(3)
         node.publish(encode(frames[0], 'rgb8'))
         ok, reason = node.set_target(list(boxes[0]))
         assert ok, reason
         timing = node.publish(encode(frames[1], 'rgb8'))
-        assert timing['backend'] == 'openvino' and timing['precision'] == 'fp32'
+        assert timing['backend'] == expected[0]
+        assert timing['precision'] == expected[1] or expected[1] is None
         assert timing['state'] == 'TRACKING'
     finally:
         node.close()

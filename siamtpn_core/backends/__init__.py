@@ -30,12 +30,13 @@ def create_backend(name: str, model: SiamTPN, precision: str = 'fp32', template_
         from .onnxruntime_backend import OnnxRuntimeBackend
         return OnnxRuntimeBackend(model, template_size, search_size, threads)
     if name == 'amx':
-        from ..kernels.amx_neck import amx_available, missing_flags
-        if amx_available():
-            from .amx_backend import AmxBackend
+        from ..kernels.build import KernelUnavailableError
+        from .amx_backend import AmxBackend
+        try:
             return AmxBackend(model, template_size, search_size, threads)
-        warnings.warn(f"backend 'amx' needs a CPU with {', '.join(missing_flags())}; running 'openvino' "
-                      'instead', RuntimeWarning)
+        except KernelUnavailableError as error:
+            warnings.warn(f"backend 'amx' cannot run here ({error}); running 'openvino' instead",
+                          RuntimeWarning)
     from .openvino_backend import OpenVinoBackend
     return OpenVinoBackend(model, template_size, search_size, threads, precision)
 

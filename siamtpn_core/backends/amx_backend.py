@@ -22,11 +22,11 @@ class AmxBackend(InferenceBackend):
     precision = 'bf16'
 
     def __init__(self, model: SiamTPN, template_size: int, search_size: int, threads: int = 1) -> None:
+        sides = model.config.pyramid_sizes(search_size)
+        self._neck = AmxNeck(model.fpn, sides)  # first: it may be unavailable here
         graphs = CompiledGraphs(threads, 'bf16')
         paths, self.exported = exported_graphs(model, template_size, search_size, layout='split')
         backbone, head = graphs.compile(paths['backbone']), graphs.compile(paths['head'])
-        sides = [int(round(output.get_partial_shape()[1].get_length() ** 0.5)) for output in backbone.outputs]
-        self._neck = AmxNeck(model.fpn, sides)
         self._template = TemplateBranch(graphs, paths['template'], template_size)
         self._backbone, self._crop = graphs.request_with_input(backbone, (1, search_size, search_size, 3))
         self._head, self._tokens = graphs.request_with_input(head, (1, sides[1] ** 2, self._neck.dim),

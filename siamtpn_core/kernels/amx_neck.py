@@ -14,7 +14,7 @@ from torch import nn
 
 from ..errors import SiamTPNError
 from ..models.neck import AttentionBlock, TReFPN
-from .build import cpu_flags, load_library
+from .build import cpu_flags, KernelUnavailableError, load_library
 
 SOURCE = pathlib.Path(__file__).with_name('neck_amx.c')
 REQUIRED_FLAGS = ('avx512f', 'avx512bw', 'avx512vl', 'avx512_bf16', 'amx_tile', 'amx_bf16')
@@ -64,28 +64,34 @@ def pack_weight(weight: torch.Tensor) -> np.ndarray:
     matrix = weight.detach().float().reshape(weight.shape[0], -1).numpy()
     out_features, in_features = matrix.shape
     if out_features % 32 or in_features % 32:
-        raise SiamTPNError('the AMX neck needs layer sizes in multiples of 32, '
-                           f'not {in_features}x{out_features}')
+        raise KernelUnavailableError('the AMX neck needs layer sizes in multiples of 32, '
+                                     f'not {in_features}x{out_features}')
     blocks = matrix.reshape(out_features // 16, 16, in_features // 2, 2).transpose(0, 2, 1, 3)
     return to_bf16_bits(blocks)
+
+
+def load_kernel() -> ctypes.CDLL:
+    """Build (once) and load the kernel, with AMX granted to this process; KernelUnavailableError if not."""
+    if not amx_available():
+        raise KernelUnavailableError(f'the AMX neck needs a CPU with {", ".join(missing_flags())}')
+    library = load_library(SOURCE)
+    library.neck_forward.argtypes = [ctypes.POINTER(_Neck)] + [ctypes.c_void_p] * 4
+    library.neck_workspace_floats.restype = ctypes.c_size_t
+    library.neck_workspace_floats.argtypes = [ctypes.c_int] * 5
+    if library.neck_request_amx() != 0:
+        raise KernelUnavailableError('Linux refused this process the AMX tile state (arch_prctl)')
+    return library
 
 
 class AmxNeck:
     """A TReFPN's weights packed for `neck_amx.c`, for one search size."""
 
     def __init__(self, fpn: TReFPN, feature_sides: List[int]) -> None:
-        if not amx_available():
-            raise SiamTPNError(f'the AMX neck needs a CPU with {", ".join(missing_flags())}')
-        self._lib = load_library(SOURCE)
-        self._lib.neck_forward.argtypes = [ctypes.POINTER(_Neck)] + [ctypes.c_void_p] * 4
-        self._lib.neck_workspace_floats.restype = ctypes.c_size_t
-        self._lib.neck_workspace_floats.argtypes = [ctypes.c_int] * 5
-        if self._lib.neck_request_amx() != 0:
-            raise SiamTPNError('Linux refused this process the AMX tile state (arch_prctl)')
         first = fpn.rpn[0].block_l4_1
         dim, heads, hidden = first.norm1.normalized_shape[0], first.attn.heads, first.mlp.fc1.out_features
         if dim % heads or dim // heads > 32:
-            raise SiamTPNError(f'the AMX neck needs head widths of at most 32, not {dim}/{heads}')
+            raise KernelUnavailableError(f'the AMX neck needs head widths of at most 32, not {dim}/{heads}')
+        self._lib = load_kernel()
         self.sides = tuple(feature_sides)
         self._keep: list = []  # every array a C pointer refers to
         blocks = [self._block(block, source) for fusion in fpn.rpn
@@ -116,7 +122,7 @@ class AmxNeck:
         attn = block.attn
         pooled = attn.pool > 1
         if source == SOURCE_P5 and pooled:
-            raise SiamTPNError('the AMX neck does not pool P5')
+            raise KernelUnavailableError('the AMX neck does not pool P5')
         return _Block(norm1=self._norm(block.norm1), norm2=self._norm(block.norm2),
                       norm3=self._norm(block.norm3 if source != SOURCE_SELF else block.norm1),
                       reduce_norm=self._norm(attn.norm if pooled else block.norm1),

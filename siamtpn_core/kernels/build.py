@@ -10,6 +10,11 @@ import tempfile
 from ..backends.onnx_export import cache_root
 from ..errors import SiamTPNError
 
+
+class KernelUnavailableError(SiamTPNError):
+    """A kernel cannot run here: no compiler, a failed build, a CPU or model it does not support."""
+
+
 FLAGS = ('-O2', '-std=c11', '-fPIC', '-shared', '-mavx512f', '-mavx512bw', '-mavx512vl', '-mavx512bf16',
          '-mfma', '-mamx-tile', '-mamx-bf16')
 
@@ -29,7 +34,7 @@ def cpu_flags() -> set:
 def _compiler() -> str:
     compiler = os.environ.get('CC') or shutil.which('cc') or shutil.which('gcc')
     if not compiler:
-        raise SiamTPNError('compiling the AMX neck kernel needs a C compiler (cc or gcc, or $CC)')
+        raise KernelUnavailableError('compiling a kernel needs a C compiler (cc or gcc, or $CC)')
     return compiler
 
 
@@ -47,7 +52,8 @@ def load_library(source: pathlib.Path) -> ctypes.CDLL:
             result = subprocess.run([compiler, *FLAGS, '-o', staging, str(source), '-lm'],
                                     capture_output=True, text=True)
             if result.returncode != 0:
-                raise SiamTPNError(f'compiling {source.name} failed:\n{result.stderr.strip()[-2000:]}')
+                raise KernelUnavailableError(
+                    f'compiling {source.name} failed:\n{result.stderr.strip()[-2000:]}')
             os.replace(staging, target)
         finally:
             if os.path.exists(staging):

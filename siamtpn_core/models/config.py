@@ -23,11 +23,17 @@ class SiamTPNConfig:
 
     def feature_size(self, input_size: int) -> int:
         """Side of the P4 map (stride 16) for an input crop of `input_size` pixels."""
-        size = input_size
-        # conv1 (stride 2, pad 1, k3), maxpool (same), stage2, stage3: four stride-2 steps.
-        for _ in range(4):
+        return self.pyramid_sizes(input_size)[1]
+
+    def pyramid_sizes(self, input_size: int) -> Tuple[int, int, int]:
+        """Sides of the P3, P4, P5 maps (strides 8, 16, 32) for an input crop of `input_size` pixels."""
+        sizes, size = [], input_size
+        # conv1 (stride 2, pad 1, k3), maxpool (same), then the first unit of each stage: stride-2 steps.
+        for step in range(5):
             size = (size - 1) // 2 + 1
-        return size
+            if step >= 2:
+                sizes.append(size)
+        return sizes[0], sizes[1], sizes[2]
 
 
 PRESETS: Dict[str, SiamTPNConfig] = {
