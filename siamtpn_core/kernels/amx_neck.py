@@ -84,7 +84,7 @@ def load_kernel() -> ctypes.CDLL:
 
 
 class AmxNeck:
-    """A TReFPN's weights packed for `neck_amx.c`, for one search size."""
+    """A TReFPN's weights packed for `neck_amx.c`, one search size, one caller at a time."""
 
     def __init__(self, fpn: TReFPN, feature_sides: List[int]) -> None:
         first = fpn.rpn[0].block_l4_1
@@ -119,16 +119,17 @@ class AmxNeck:
                      self._array(norm.bias.detach().float().numpy().copy()), norm.eps)
 
     def _block(self, block: AttentionBlock, source: int) -> _Block:
+        """Describe one block; the parts it does not have stay NULL (the kernel never reads them)."""
         attn = block.attn
         pooled = attn.pool > 1
         if source == SOURCE_P5 and pooled:
             raise KernelUnavailableError('the AMX neck does not pool P5')
         return _Block(norm1=self._norm(block.norm1), norm2=self._norm(block.norm2),
-                      norm3=self._norm(block.norm3 if source != SOURCE_SELF else block.norm1),
-                      reduce_norm=self._norm(attn.norm if pooled else block.norm1),
+                      norm3=self._norm(block.norm3) if source != SOURCE_SELF else _Norm(),
+                      reduce_norm=self._norm(attn.norm) if pooled else _Norm(),
                       q=self._linear(attn.q), kv=self._linear(attn.kv), proj=self._linear(attn.proj),
                       fc1=self._linear(block.mlp.fc1), fc2=self._linear(block.mlp.fc2),
-                      reduce=self._linear(attn.sr if pooled else attn.q), source=source, pool=attn.pool)
+                      reduce=self._linear(attn.sr) if pooled else _Linear(), source=source, pool=attn.pool)
 
     def __call__(self, p3: np.ndarray, t4: np.ndarray, t5: np.ndarray,
                  out: Optional[np.ndarray] = None) -> np.ndarray:

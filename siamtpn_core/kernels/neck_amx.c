@@ -2,13 +2,15 @@
  *
  * OpenVINO runs this neck as ~150 separate nodes; most of their time goes into moving activations
  * between them and into its transcendental functions. Here every matrix product keeps its 32x32 result
- * block in AMX tiles and finishes it (bias, GELU, residual) while it is in L1, and exp/erf are short
- * polynomials accurate to ~1e-7, far below bf16 rounding.
+ * block in AMX tiles and finishes it (bias, GELU, residual) while it is in L1, and exp and GELU are
+ * short polynomials (relative error < 3e-6, absolute error < 5e-5), far below bf16 rounding. On this
+ * project's machine, where a 512-bit vector operation costs about as much as 16 scalar ones, counting
+ * vector operations is what made the difference.
  *
  * Layouts: tokens row-major (token, channel). Weights come pre-packed by the Python side into AMX's
  * VNNI order: for a (K x N) matrix, [N/16][K/2][16][2] bf16, so each 16x32 tile is one contiguous 1 KiB
- * block. Row counts are padded to multiples of 32 by the caller; padded rows hold finite values and are
- * never read as results.
+ * block. In the workspace, token rows are padded to multiples of 32; padded rows hold finite values and
+ * are never read as results. One thread: the tiles are configured on entry and released on return.
  */
 #define _GNU_SOURCE  /* syscall() */
 #include <immintrin.h>
