@@ -1,5 +1,8 @@
 """The AMX neck kernel against the reference neck, and the 'amx' backend against the fp32 reference."""
 import ctypes
+import os
+import signal
+import time
 import warnings
 
 import numpy as np
@@ -47,6 +50,39 @@ def test_amx_neck_matches_the_reference_neck(preset, size):
     relative = np.linalg.norm(out - expected) / np.linalg.norm(expected)
     # bf16 products: ~0.2 % relative error through the ten blocks
     assert relative < 5e-3 and np.abs(out - expected).max() < 0.05, (relative, np.abs(out - expected).max())
+
+
+@needs_amx
+def test_two_threads_compute_the_same_neck():
+    torch.manual_seed(0)
+    model = SiamTPN(PRESETS['official']).eval()
+    tokens, sides, _ = _lateral_tokens(model, 320)
+    alone = amx_neck.AmxNeck(model.fpn, sides)(*tokens)
+    shared = amx_neck.AmxNeck(model.fpn, sides, threads=2)
+    for _ in range(3):  # workers sleep between passes and wake for the next
+        np.testing.assert_array_equal(shared(*tokens), alone)  # same products, split by columns and heads
+
+
+@needs_amx
+def test_a_forked_child_runs_the_neck_without_the_parents_workers():
+    torch.manual_seed(0)
+    model = SiamTPN(PRESETS['demo']).eval()
+    tokens, sides, _ = _lateral_tokens(model, 256)
+    neck = amx_neck.AmxNeck(model.fpn, sides, threads=2)
+    expected = neck(*tokens)
+    child = os.fork()
+    if child == 0:  # the workers did not survive the fork: the child must compute alone, not wait
+        os._exit(0 if np.array_equal(neck(*tokens), expected) else 1)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        pid, status = os.waitpid(child, os.WNOHANG)
+        if pid:
+            assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
+            return
+        time.sleep(0.05)
+    os.kill(child, signal.SIGKILL)
+    os.waitpid(child, 0)
+    pytest.fail('the forked child hung in the neck')
 
 
 @needs_amx

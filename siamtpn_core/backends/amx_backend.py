@@ -1,8 +1,8 @@
 """OpenVINO bf16 for the backbone and head, the project's AMX kernel for the transformer neck.
 
 OpenVINO spends about two thirds of a bf16 search step in the neck (~150 small nodes); the kernel in
-`siamtpn_core.kernels.neck_amx` runs it in about half that time on one core. The neck kernel always
-runs on the calling thread; `threads` applies to the OpenVINO parts.
+`siamtpn_core.kernels.neck_amx` runs it in about half that time on one core. `threads` applies to
+both: OpenVINO's inference threads, and the kernel's (the caller's and threads - 1 workers).
 """
 from typing import Tuple
 
@@ -23,7 +23,7 @@ class AmxBackend(InferenceBackend):
 
     def __init__(self, model: SiamTPN, template_size: int, search_size: int, threads: int = 1) -> None:
         sides = model.config.pyramid_sizes(search_size)
-        self._neck = AmxNeck(model.fpn, sides)  # first: it may be unavailable here
+        self._neck = AmxNeck(model.fpn, sides, threads)  # first: it may be unavailable here
         graphs = CompiledGraphs(threads, 'bf16')
         paths, self.exported = exported_graphs(model, template_size, search_size, layout='split')
         backbone, head = graphs.compile(paths['backbone']), graphs.compile(paths['head'])

@@ -1,10 +1,12 @@
 """The TReFPN neck run by `neck_amx.c`: weights packed for AMX once, one C call per frame.
 
-Use `AmxNeck(model.fpn, search_size)` then `neck(p3, t4, t5)` on the lateral convs' outputs as token
-matrices (fp32, row-major); it returns the fused P4 tokens. bf16 products with fp32 accumulation, as
-OpenVINO's bf16 mode computes them.
+Use `AmxNeck(model.fpn, model.config.pyramid_sizes(search_size), threads)` then `neck(p3, t4, t5)` on
+the lateral convs' outputs as token matrices (fp32, row-major); it returns the fused P4 tokens. bf16
+products with fp32 accumulation, as OpenVINO's bf16 mode computes them; any thread count gives the same
+bits (the work is split by output columns, heads and rows, never along a sum).
 """
 import ctypes
+import os
 import pathlib
 from typing import List, Optional
 
@@ -39,7 +41,7 @@ class _Block(ctypes.Structure):
 class _Neck(ctypes.Structure):
     _fields_ = [(name, ctypes.c_int)
                 for name in ('dim', 'heads', 'hidden', 'side3', 'side4', 'side5', 'fusion_blocks')] + \
-               [('blocks', ctypes.POINTER(_Block)), ('work', ctypes.c_void_p)]
+               [('blocks', ctypes.POINTER(_Block)), ('work', ctypes.c_void_p), ('pool', ctypes.c_void_p)]
 
 
 def missing_flags() -> List[str]:
@@ -77,7 +79,10 @@ def load_kernel() -> ctypes.CDLL:
     library = load_library(SOURCE)
     library.neck_forward.argtypes = [ctypes.POINTER(_Neck)] + [ctypes.c_void_p] * 4
     library.neck_workspace_floats.restype = ctypes.c_size_t
-    library.neck_workspace_floats.argtypes = [ctypes.c_int] * 5
+    library.neck_workspace_floats.argtypes = [ctypes.c_int] * 6
+    library.neck_pool_create.restype = ctypes.c_void_p
+    library.neck_pool_create.argtypes = [ctypes.c_int]
+    library.neck_pool_destroy.argtypes = [ctypes.c_void_p]
     if library.neck_request_amx() != 0:
         raise KernelUnavailableError('Linux refused this process the AMX tile state (arch_prctl)')
     return library
@@ -86,7 +91,7 @@ def load_kernel() -> ctypes.CDLL:
 class AmxNeck:
     """A TReFPN's weights packed for `neck_amx.c`, one search size, one caller at a time."""
 
-    def __init__(self, fpn: TReFPN, feature_sides: List[int]) -> None:
+    def __init__(self, fpn: TReFPN, feature_sides: List[int], threads: int = 1) -> None:
         first = fpn.rpn[0].block_l4_1
         dim, heads, hidden = first.norm1.normalized_shape[0], first.attn.heads, first.mlp.fc1.out_features
         if dim % heads or dim // heads > 32:
@@ -98,12 +103,22 @@ class AmxNeck:
                   for block, source in ((fusion.block_l4_1, SOURCE_SELF), (fusion.block_l5_l4, SOURCE_P5),
                                         (fusion.block_l3_l4, SOURCE_P3))]
         self._blocks = (_Block * len(blocks))(*blocks)
-        work = np.zeros(self._lib.neck_workspace_floats(dim, hidden, *self.sides) + 16, dtype=np.float32)
+        # Workers besides the caller's thread; they sleep between forward passes, but spin during one,
+        # so never more threads than cores this process may use.
+        self.threads = max(1, min(threads, len(os.sched_getaffinity(0))))
+        work = np.zeros(self._lib.neck_workspace_floats(dim, hidden, *self.sides, self.threads) + 16,
+                        dtype=np.float32)
         offset = (-work.ctypes.data % 64) // 4  # 64-byte aligned start
         self._work = work[offset:]
+        self._pool = self._lib.neck_pool_create(self.threads)
         self._neck = _Neck(dim, heads, hidden, *self.sides, len(fpn.rpn), self._blocks,
-                           self._work.ctypes.data)
+                           self._work.ctypes.data, self._pool)
         self.dim = dim
+
+    def __del__(self) -> None:
+        pool, self._pool = getattr(self, '_pool', None), None
+        if pool:
+            self._lib.neck_pool_destroy(pool)
 
     def _array(self, values: np.ndarray) -> int:
         self._keep.append(values)

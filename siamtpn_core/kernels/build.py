@@ -49,7 +49,7 @@ def load_library(source: pathlib.Path) -> ctypes.CDLL:
         handle, staging = tempfile.mkstemp(suffix='.so', dir=target.parent)
         os.close(handle)
         try:
-            result = subprocess.run([compiler, *FLAGS, '-o', staging, str(source), '-lm'],
+            result = subprocess.run([compiler, *FLAGS, '-o', staging, str(source), '-lm', '-lpthread'],
                                     capture_output=True, text=True)
             if result.returncode != 0:
                 raise KernelUnavailableError(

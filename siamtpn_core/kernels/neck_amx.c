@@ -10,11 +10,15 @@
  * Layouts: tokens row-major (token, channel). Weights come pre-packed by the Python side into AMX's
  * VNNI order: for a (K x N) matrix, [N/16][K/2][16][2] bf16, so each 16x32 tile is one contiguous 1 KiB
  * block. In the workspace, token rows are padded to multiples of 32; padded rows hold finite values and
- * are never read as results. One thread: the tiles are configured on entry and released on return.
+ * are never read as results. With more than one thread, matrix products split their column blocks,
+ * attention its heads and LayerNorms their rows between the caller and a pool of workers that spin only
+ * while a forward pass runs and sleep between passes (so they leave the cores to OpenVINO).
  */
 #define _GNU_SOURCE  /* syscall() */
 #include <immintrin.h>
 #include <math.h>
+#include <pthread.h>
+#include <stdatomic.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -50,6 +54,7 @@ typedef struct {
     int fusion_blocks;       /* each: self, P5 and P3 blocks, in that order */
     const Block *blocks;
     float *work;             /* workspace of neck_workspace_floats() floats, 64-byte aligned */
+    void *pool;              /* from neck_pool_create(), or NULL: the caller's thread only */
 } Neck;
 
 typedef struct {
@@ -72,6 +77,122 @@ static void configure_tiles(void) {
         config.colsb[i] = 64;
     }
     _tile_loadconfig(&config);
+}
+
+/* ---- the worker pool ---- */
+
+typedef void (*Task)(const void *context, int part, int parts);
+
+typedef struct Pool Pool;
+
+typedef struct {
+    Pool *pool;
+    int part;
+    atomic_int posted, finished;  /* generation of the task posted to / finished by this worker */
+    pthread_t thread;
+} Worker;
+
+struct Pool {
+    int workers;  /* threads besides the caller's */
+    Worker *worker;
+    Task task;
+    const void *context;
+    int generation;
+    atomic_int session;  /* 1 while a forward pass runs: workers spin instead of sleeping */
+    int quit;
+    pid_t owner;  /* after a fork the workers are gone: a child process runs on its own thread */
+    pthread_mutex_t lock;
+    pthread_cond_t wake;
+};
+
+static void *worker_main(void *argument) {
+    Worker *self = argument;
+    Pool *pool = self->pool;
+    for (;;) {
+        pthread_mutex_lock(&pool->lock);
+        while (!atomic_load(&pool->session) && !pool->quit) pthread_cond_wait(&pool->wake, &pool->lock);
+        const int quit = pool->quit;
+        pthread_mutex_unlock(&pool->lock);
+        if (quit) return NULL;
+        configure_tiles();
+        while (atomic_load_explicit(&pool->session, memory_order_acquire)) {
+            const int posted = atomic_load_explicit(&self->posted, memory_order_acquire);
+            if (posted != atomic_load_explicit(&self->finished, memory_order_relaxed)) {
+                pool->task(pool->context, self->part, pool->workers + 1);
+                atomic_store_explicit(&self->finished, posted, memory_order_release);
+            } else {
+                _mm_pause();
+            }
+        }
+        _tile_release();
+    }
+}
+
+/* A pool for `threads` threads in all (the caller's included); NULL for one thread or on failure. */
+void *neck_pool_create(int threads) {
+    if (threads < 2) return NULL;
+    Pool *pool = calloc(1, sizeof(Pool));
+    if (!pool) return NULL;
+    pool->worker = calloc(threads - 1, sizeof(Worker));
+    if (!pool->worker) {
+        free(pool);
+        return NULL;
+    }
+    pool->owner = getpid();
+    pthread_mutex_init(&pool->lock, NULL);
+    pthread_cond_init(&pool->wake, NULL);
+    for (int i = 0; i < threads - 1; i++) {
+        Worker *worker = &pool->worker[i];
+        worker->pool = pool;
+        worker->part = i + 1;
+        if (pthread_create(&worker->thread, NULL, worker_main, worker) != 0) break;
+        pool->workers++;
+    }
+    return pool;
+}
+
+void neck_pool_destroy(void *handle) {
+    Pool *pool = handle;
+    if (!pool || pool->owner != getpid()) return;  /* a forked child's copy: nothing to join */
+    pthread_mutex_lock(&pool->lock);
+    pool->quit = 1;
+    pthread_cond_broadcast(&pool->wake);
+    pthread_mutex_unlock(&pool->lock);
+    for (int i = 0; i < pool->workers; i++) pthread_join(pool->worker[i].thread, NULL);
+    pthread_cond_destroy(&pool->wake);
+    pthread_mutex_destroy(&pool->lock);
+    free(pool->worker);
+    free(pool);
+}
+
+/* The pool this forward pass may use: NULL in a forked child, whose copy of the pool has no workers. */
+static Pool *pool_begin(Pool *pool) {
+    if (!pool || !pool->workers || pool->owner != getpid()) return NULL;
+    pthread_mutex_lock(&pool->lock);
+    atomic_store(&pool->session, 1);
+    pthread_cond_broadcast(&pool->wake);
+    pthread_mutex_unlock(&pool->lock);
+    return pool;
+}
+
+static void pool_end(Pool *pool) {
+    if (pool) atomic_store(&pool->session, 0);
+}
+
+/* Run task(context, part, parts) for every part, part 0 on the caller's thread; return when all are done. */
+static void run_parallel(Pool *pool, Task task, const void *context) {
+    if (!pool || !pool->workers) {
+        task(context, 0, 1);
+        return;
+    }
+    pool->task = task;
+    pool->context = context;
+    const int generation = ++pool->generation;
+    for (int i = 0; i < pool->workers; i++)
+        atomic_store_explicit(&pool->worker[i].posted, generation, memory_order_release);
+    task(context, 0, pool->workers + 1);
+    for (int i = 0; i < pool->workers; i++)
+        while (atomic_load_explicit(&pool->worker[i].finished, memory_order_acquire) != generation) _mm_pause();
 }
 
 /* ---- vector helpers (fp32 x 16) ---- */
@@ -127,11 +248,28 @@ enum Epilogue { TO_BF16, GELU_TO_BF16, TO_F32, ADD_TO_F32, ACCUMULATE_F32 };
 /* out[m, n] = epilogue(a[m, :] . W[:, n] + bias[n]) for m < rows (a multiple of 32).
  * Column blocks outside, row blocks inside: each 32-column panel of W is read from memory once and
  * then served from L1, while the activations (smaller than the weights) come from L2. */
-static void linear(const bf16 *a, int lda, int rows, const Linear *layer, enum Epilogue epilogue,
-                   void *out, int ldo, const float *residual) {
+typedef struct {
+    const bf16 *a;
+    int lda, rows;
+    const Linear *layer;
+    enum Epilogue epilogue;
+    void *out;
+    int ldo;
+    const float *residual;
+} Product;
+
+/* The column blocks part, part + parts, ... of a product. */
+static void product_part(const void *context, int part, int parts) {
+    const Product *job = context;
+    const bf16 *a = job->a;
+    const int lda = job->lda, rows = job->rows, ldo = job->ldo;
+    const Linear *layer = job->layer;
+    const enum Epilogue epilogue = job->epilogue;
+    void *out = job->out;
+    const float *residual = job->residual;
     float block[32][32] __attribute__((aligned(64)));
     const int k_pairs = layer->in / 2;
-    for (int n = 0; n < layer->out; n += 32) {
+    for (int n = 32 * part; n < layer->out; n += 32 * parts) {
         const bf16 *w0 = layer->weight + (size_t)(n / 16) * k_pairs * 32;
         const bf16 *w1 = w0 + (size_t)k_pairs * 32;
         for (int m = 0; m < rows; m += 32) {
@@ -183,13 +321,19 @@ static void linear(const bf16 *a, int lda, int rows, const Linear *layer, enum E
     }
 }
 
+static void linear(Pool *pool, const bf16 *a, int lda, int rows, const Linear *layer, enum Epilogue epilogue,
+                   void *out, int ldo, const float *residual) {
+    const Product job = {a, lda, rows, layer, epilogue, out, ldo, residual};
+    run_parallel(pool, product_part, &job);
+}
+
 /* ---- normalisation and pooling ---- */
 
 /* LayerNorm of fp32 rows (channels a multiple of 16; no affine when norm->gamma is NULL), optionally
  * followed by GELU; bf16 or fp32 out. */
-static void layer_norm(const float *x, int rows, int channels, const Norm *norm, int apply_gelu,
-                       bf16 *out_bf16, float *out_f32) {
-    for (int r = 0; r < rows; r++) {
+static void layer_norm_rows(const float *x, int first, int last, int channels, const Norm *norm,
+                            int apply_gelu, bf16 *out_bf16, float *out_f32) {
+    for (int r = first; r < last; r++) {
         const float *row = x + (size_t)r * channels;
         __m512 sum = _mm512_setzero_ps();
         for (int c = 0; c < channels; c += 16) sum = _mm512_add_ps(sum, _mm512_loadu_ps(row + c));
@@ -208,6 +352,28 @@ static void layer_norm(const float *x, int rows, int channels, const Norm *norm,
             else _mm512_storeu_ps(out_f32 + (size_t)r * channels + c, v);
         }
     }
+}
+
+typedef struct {
+    const float *x;
+    int rows, channels;
+    const Norm *norm;
+    int apply_gelu;
+    bf16 *out_bf16;
+    float *out_f32;
+} Normalisation;
+
+static void normalisation_part(const void *context, int part, int parts) {
+    const Normalisation *job = context;
+    const int share = (job->rows + parts - 1) / parts, first = part * share;
+    const int last = first + share < job->rows ? first + share : job->rows;
+    layer_norm_rows(job->x, first, last, job->channels, job->norm, job->apply_gelu, job->out_bf16, job->out_f32);
+}
+
+static void layer_norm(Pool *pool, const float *x, int rows, int channels, const Norm *norm, int apply_gelu,
+                       bf16 *out_bf16, float *out_f32) {
+    const Normalisation job = {x, rows, channels, norm, apply_gelu, out_bf16, out_f32};
+    run_parallel(pool, normalisation_part, &job);
 }
 
 /* Average pooling (kernel = stride = pool, floor mode) of a side x side token map, fp32 or bf16 in
@@ -290,8 +456,23 @@ static float softmax_row(const float *s, int keys, int keys16, int keys32, float
 }
 
 /* softmax(q_h k_h^T / sqrt d) v_h for every head; q (rows x dim), kv (keys x 2 dim: k | v), bf16. */
-static void attention(const bf16 *q, int rows, const bf16 *kv, int keys, int dim, int heads, bf16 *out,
-                      float *scratch) {
+typedef struct {
+    const bf16 *q;
+    int rows;
+    const bf16 *kv;
+    int keys, dim, heads;
+    bf16 *out;
+    float *scratch;
+    size_t scratch_floats;  /* per part */
+} Attention;
+
+/* The heads part, part + parts, ... */
+static void attention_part(const void *context, int part, int parts) {
+    const Attention *job = context;
+    const bf16 *q = job->q, *kv = job->kv;
+    const int rows = job->rows, keys = job->keys, dim = job->dim, heads = job->heads;
+    bf16 *out = job->out;
+    float *scratch = job->scratch + job->scratch_floats * part;
     const int d = dim / heads, keys16 = round_up(keys, 16), keys32 = round_up(keys, 32);
     const float scale = 1.0f / sqrtf((float)d);
     bf16 *k_packed = (bf16 *)scratch;                          /* [keys16/16][16 pairs][16][2] */
@@ -302,7 +483,7 @@ static void attention(const bf16 *q, int rows, const bf16 *kv, int keys, int dim
     float *o_block = scores + (size_t)16 * keys16;             /* [16][32] */
     float inverse[16];
     memset(q_block, 0, 16 * 32 * sizeof(bf16));
-    for (int h = 0; h < heads; h++) {
+    for (int h = part; h < heads; h += parts) {
         pack_keys(kv + h * d, 2 * dim, keys, d, (uint32_t *)k_packed, keys16);
         pack_values(kv + dim + h * d, 2 * dim, keys, d, v_packed, keys32);
         for (int m = 0; m < rows; m += 16) {
@@ -340,6 +521,12 @@ static void attention(const bf16 *q, int rows, const bf16 *kv, int keys, int dim
     }
 }
 
+static void attention(Pool *pool, const bf16 *q, int rows, const bf16 *kv, int keys, int dim, int heads,
+                      bf16 *out, float *scratch, size_t scratch_floats) {
+    const Attention job = {q, rows, kv, keys, dim, heads, out, scratch, scratch_floats};
+    run_parallel(pool, attention_part, &job);
+}
+
 /* ---- the neck ---- */
 
 typedef struct {
@@ -348,6 +535,8 @@ typedef struct {
     int p3_pool;  /* pool of the normalised, pooled P3 in p3_pooled; 0: none yet this frame */
     bf16 *query, *q, *source, *kv, *attended, *hidden;
     float *attention_scratch;
+    size_t scratch_floats;  /* per thread */
+    Pool *pool;
 } Work;
 
 /* Sizes of the workspace parts, in floats, each rounded up to a 64-byte line. */
@@ -374,10 +563,10 @@ static Sizes sizes_of(int dim, int hidden, int side3, int side4, int side5) {
     return s;
 }
 
-size_t neck_workspace_floats(int dim, int hidden, int side3, int side4, int side5) {
+size_t neck_workspace_floats(int dim, int hidden, int side3, int side4, int side5, int threads) {
     Sizes s = sizes_of(dim, hidden, side3, side4, side5);
     return 3 * s.residual + s.map + 2 * s.keys + 3 * s.tokens_bf16 + s.source_bf16 + s.kv_bf16 + s.hidden_bf16
-           + s.scratch;
+           + s.scratch * (threads > 1 ? threads : 1);
 }
 
 static Work carve(const Neck *neck) {
@@ -399,6 +588,8 @@ static Work carve(const Neck *neck) {
     w.kv = (bf16 *)at; at += s.kv_bf16;
     w.hidden = (bf16 *)at; at += s.hidden_bf16;
     w.attention_scratch = at;
+    w.scratch_floats = s.scratch;
+    w.pool = neck->pool;
     return w;
 }
 
@@ -411,7 +602,7 @@ static int block_source(const Neck *neck, const Block *b, const float *p3, const
     *source = w->source;
     if (b->source == 1) {
         const int keys = neck->side5 * neck->side5;
-        layer_norm(t5, keys, dim, &b->norm3, 0, w->source, NULL);
+        layer_norm(w->pool, t5, keys, dim, &b->norm3, 0, w->source, NULL);
         return keys;
     }
     if (b->source == 0 && b->pool == 1) {
@@ -426,15 +617,15 @@ static int block_source(const Neck *neck, const Block *b, const float *p3, const
     } else {
         if (w->p3_pool != b->pool) {
             const Norm plain = {NULL, NULL, b->norm3.eps};
-            layer_norm(p3, side * side, dim, &plain, 0, NULL, w->map);
+            layer_norm(w->pool, p3, side * side, dim, &plain, 0, NULL, w->map);
             average_pool(w->map, NULL, side, dim, b->pool, w->p3_pooled);
             w->p3_pool = b->pool;
         }
         affine_to_bf16(w->p3_pooled, keys, dim, &b->norm3, w->source);
     }
     if (b->pool == 1) return keys;
-    linear(w->source, dim, round_up(keys, 32), &b->reduce, TO_F32, w->reduce_f32, dim, NULL);
-    layer_norm(w->reduce_f32, keys, dim, &b->reduce_norm, 1, w->source, NULL);
+    linear(w->pool, w->source, dim, round_up(keys, 32), &b->reduce, TO_F32, w->reduce_f32, dim, NULL);
+    layer_norm(w->pool, w->reduce_f32, keys, dim, &b->reduce_norm, 1, w->source, NULL);
     return keys;
 }
 
@@ -443,16 +634,17 @@ static void run_block(const Neck *neck, const Block *b, const float *x, const fl
                       float *out, int accumulate, Work *w) {
     const int dim = neck->dim, tokens = neck->side4 * neck->side4;
     const bf16 *source;
-    layer_norm(x, tokens, dim, &b->norm1, 0, w->query, NULL);
+    layer_norm(w->pool, x, tokens, dim, &b->norm1, 0, w->query, NULL);
     const int keys = block_source(neck, b, p3, t5, w, &source);
-    linear(w->query, dim, w->rows4, &b->q, TO_BF16, w->q, dim, NULL);
-    linear(source, dim, round_up(keys, 32), &b->kv, TO_BF16, w->kv, 2 * dim, NULL);
-    attention(w->q, w->rows4, w->kv, keys, dim, neck->heads, w->attended, w->attention_scratch);
+    linear(w->pool, w->query, dim, w->rows4, &b->q, TO_BF16, w->q, dim, NULL);
+    linear(w->pool, source, dim, round_up(keys, 32), &b->kv, TO_BF16, w->kv, 2 * dim, NULL);
+    attention(w->pool, w->q, w->rows4, w->kv, keys, dim, neck->heads, w->attended, w->attention_scratch,
+              w->scratch_floats);
     float *attended = accumulate ? w->x_out : out;  /* x + attention */
-    linear(w->attended, dim, w->rows4, &b->proj, ADD_TO_F32, attended, dim, x);
-    layer_norm(attended, tokens, dim, &b->norm2, 0, w->query, NULL);
-    linear(w->query, dim, w->rows4, &b->fc1, GELU_TO_BF16, w->hidden, neck->hidden, NULL);
-    linear(w->hidden, neck->hidden, w->rows4, &b->fc2, accumulate ? ACCUMULATE_F32 : ADD_TO_F32, out, dim,
+    linear(w->pool, w->attended, dim, w->rows4, &b->proj, ADD_TO_F32, attended, dim, x);
+    layer_norm(w->pool, attended, tokens, dim, &b->norm2, 0, w->query, NULL);
+    linear(w->pool, w->query, dim, w->rows4, &b->fc1, GELU_TO_BF16, w->hidden, neck->hidden, NULL);
+    linear(w->pool, w->hidden, neck->hidden, w->rows4, &b->fc2, accumulate ? ACCUMULATE_F32 : ADD_TO_F32, out, dim,
            attended);
 }
 
@@ -460,6 +652,7 @@ static void run_block(const Neck *neck, const Block *b, const float *x, const fl
 int neck_forward(const Neck *neck, const float *p3, const float *t4, const float *t5, float *out) {
     configure_tiles();
     Work w = carve(neck);
+    w.pool = pool_begin(w.pool);
     const int dim = neck->dim, tokens = neck->side4 * neck->side4;
     const size_t size = (size_t)w.rows4 * dim;
     memset(w.x_block, 0, size * sizeof(float));
@@ -475,6 +668,7 @@ int neck_forward(const Neck *neck, const float *p3, const float *t4, const float
         run_block(neck, &blocks[0], w.x_out, p3, t5, w.x_block, 0, &w);
     }
     memcpy(out, w.x_block, (size_t)tokens * dim * sizeof(float));
+    pool_end(w.pool);
     _tile_release();
     return 0;
 }
