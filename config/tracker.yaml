@@ -2,8 +2,8 @@
 tracker_node:
   ros__parameters:
     weights: ""               # checkpoint path: official .pth.tar, bare state_dict or siamtpn_ros format
-    backend: torch
-    precision: fp32
+    backend: torch            # torch (fp32 reference), onnxruntime, openvino, amx (fastest, bf16)
+    precision: fp32           # fp32, or bf16 with openvino and amx
     threads: 1
     search_size: 0            # 0: the size the checkpoint was trained for (320 for official models)
     template_size: 0          # 0: the checkpoint's own (80)
