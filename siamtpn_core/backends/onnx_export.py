@@ -21,6 +21,7 @@ from typing import Dict, Tuple
 import torch
 from torch import nn
 
+from ..cache import cache_root
 from ..models.siamtpn import SiamTPN
 from .base import IMAGENET_MEAN, IMAGENET_STD
 from .export_graph import ExportFeatures
@@ -110,11 +111,6 @@ def model_digest(model: SiamTPN) -> str:
         digest.update(name.encode())
         digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
     return digest.hexdigest()
-
-
-def cache_root() -> pathlib.Path:
-    """Where exports are cached."""
-    return pathlib.Path(os.environ.get('SIAMTPN_CACHE', pathlib.Path.home() / '.cache' / 'siamtpn_ros'))
 
 
 def _export(model: SiamTPN, template_size: int, search_size: int, layout: str, folder: pathlib.Path) -> None:

@@ -6,7 +6,8 @@ import numpy as np
 from ..errors import SiamTPNError
 from ..models.siamtpn import SiamTPN
 from .base import check_crop, InferenceBackend
-from .onnx_export import cache_root, exported_graphs
+from ..cache import cache_root
+from .onnx_export import exported_graphs
 
 _HINTS = {'fp32': 'f32', 'bf16': 'bf16'}
 

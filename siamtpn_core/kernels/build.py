@@ -7,7 +7,7 @@ import shutil
 import subprocess
 import tempfile
 
-from ..backends.onnx_export import cache_root
+from ..cache import cache_root
 from ..errors import SiamTPNError
 
 
