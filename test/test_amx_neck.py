@@ -9,15 +9,12 @@ import numpy as np
 import pytest
 import torch
 
-from siamtpn_core import load_model, SiamTPNError, Tracker
+from siamtpn_core import load_model, SiamTPNError
 from siamtpn_core.backends import create_backend
-from siamtpn_core.checkpoint import DEMO_MODEL
-from siamtpn_core.evaluation.metrics import iou
 from siamtpn_core.kernels import amx_neck
 from siamtpn_core.kernels.build import load_library
 from siamtpn_core.models.config import PRESETS
 from siamtpn_core.models.siamtpn import SiamTPN
-from siamtpn_core.synthetic import ProceduralSequence
 
 needs_amx = pytest.mark.skipif(not amx_neck.amx_available(),
                                reason=f'CPU lacks {", ".join(amx_neck.missing_flags())}')
@@ -106,26 +103,6 @@ def test_vector_gelu_and_exp_are_accurate():
     negative = np.linspace(-80, 0, 160000, dtype=np.float32)
     library.neck_exp(pointer(negative.ctypes.data), pointer(out.ctypes.data), negative.size)
     assert np.abs(out / np.exp(negative.astype(np.float64)) - 1).max() < 1e-5
-
-
-@needs_amx
-def test_amx_backend_boxes_agree_with_the_fp32_reference():
-    """Teacher-forced frames of a generated sequence, the trained demo model (random weights cannot tell)."""
-    sequence = ProceduralSequence(5, length=41, size=(480, 640))
-    frames = [sequence.frame(i) for i in range(41)]
-    trackers = [Tracker.from_checkpoint(str(DEMO_MODEL), backend=name, precision=precision)
-                for name, precision in (('torch', 'fp32'), ('amx', 'bf16'))]
-    assert trackers[1].backend.name == 'amx' and trackers[1].settings()['precision'] == 'bf16'
-    for tracker in trackers:
-        tracker.init(frames[0].image, frames[0].box_xywh)
-    boxes = [], []
-    for previous, frame in zip(frames, frames[1:]):
-        if not previous.visible:
-            continue
-        for tracker, out in zip(trackers, boxes):
-            out.append(tracker.track(frame.image, prior_xywh=previous.box_xywh).box_xywh)
-    agreement = iou(np.array(boxes[0]), np.array(boxes[1]))
-    assert len(agreement) >= 30 and np.mean(agreement >= 0.95) >= 0.9, np.round(agreement, 3)
 
 
 def test_amx_backend_runs_openvino_on_a_cpu_without_amx(project_checkpoint, monkeypatch):

@@ -11,6 +11,10 @@ from conftest import SEQUENCES, require
 from siamtpn_core import load_model, SiamTPNError, Tracker
 from siamtpn_core.backends import create_backend
 from siamtpn_core.backends.onnx_export import exported_graphs
+from siamtpn_core.checkpoint import DEMO_MODEL
+from siamtpn_core.evaluation.metrics import iou
+from siamtpn_core.kernels.amx_neck import amx_available
+from siamtpn_core.synthetic import ProceduralSequence
 from siamtpn_core.tracker import class_scores
 
 FP32_BACKENDS = [('onnxruntime', 'fp32'), ('openvino', 'fp32')]
@@ -77,6 +81,29 @@ def test_bf16_score_map_error_on_the_official_trace(reference_dir, reference_che
     assert tracker.backend.precision in ('bf16', 'fp32')
     assert score_error < (0.05 if tracker.backend.precision == 'bf16' else 1e-4), score_error
     assert tracker.settings()['precision'] == tracker.backend.precision
+
+
+@pytest.mark.parametrize('backend', ['openvino', 'amx'])
+def test_bf16_backend_boxes_agree_with_the_fp32_reference(backend):
+    """Teacher-forced frames of a generated sequence, the trained demo model (random weights cannot tell)."""
+    _needs('openvino')
+    if backend == 'amx' and not amx_available():
+        pytest.skip('CPU without AMX: the amx backend runs openvino')
+    sequence = ProceduralSequence(5, length=41, size=(480, 640))
+    frames = [sequence.frame(i) for i in range(41)]
+    trackers = [Tracker.from_checkpoint(str(DEMO_MODEL), backend=name, precision=precision)
+                for name, precision in (('torch', 'fp32'), (backend, 'bf16'))]
+    assert trackers[1].backend.name == backend and trackers[1].settings()['backend'] == backend
+    for tracker in trackers:
+        tracker.init(frames[0].image, frames[0].box_xywh)
+    boxes = [], []
+    for previous, frame in zip(frames, frames[1:]):
+        if not previous.visible:
+            continue
+        for tracker, out in zip(trackers, boxes):
+            out.append(tracker.track(frame.image, prior_xywh=previous.box_xywh).box_xywh)
+    agreement = iou(np.array(boxes[0]), np.array(boxes[1]))
+    assert len(agreement) >= 30 and np.mean(agreement >= 0.95) >= 0.9, np.round(agreement, 3)
 
 
 def test_missing_optional_package_names_the_pip_package(project_checkpoint, monkeypatch):
