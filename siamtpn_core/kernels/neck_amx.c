@@ -192,13 +192,15 @@ static void run_parallel(Pool *pool, Task task, const void *context) {
         atomic_store_explicit(&pool->worker[i].posted, generation, memory_order_release);
     task(context, 0, pool->workers + 1);
     for (int i = 0; i < pool->workers; i++)
-        while (atomic_load_explicit(&pool->worker[i].finished, memory_order_acquire) != generation) _mm_pause();
+        while (atomic_load_explicit(&pool->worker[i].finished, memory_order_acquire) != generation)
+            _mm_pause();
 }
 
 /* ---- vector helpers (fp32 x 16) ---- */
 
 static inline __m512 load_bf16(const bf16 *p) {
-    return _mm512_castsi512_ps(_mm512_slli_epi32(_mm512_cvtepu16_epi32(_mm256_loadu_si256((const __m256i *)p)), 16));
+    const __m256i bits = _mm256_loadu_si256((const __m256i *)p);
+    return _mm512_castsi512_ps(_mm512_slli_epi32(_mm512_cvtepu16_epi32(bits), 16));
 }
 
 static inline void store_bf16(bf16 *p, __m512 v) {
@@ -245,9 +247,6 @@ static inline float horizontal_sum(__m512 v) { return _mm512_reduce_add_ps(v); }
  * ADD_TO_F32 out = residual + v; ACCUMULATE_F32 out += residual + v (fp32 outs, out may be residual). */
 enum Epilogue { TO_BF16, GELU_TO_BF16, TO_F32, ADD_TO_F32, ACCUMULATE_F32 };
 
-/* out[m, n] = epilogue(a[m, :] . W[:, n] + bias[n]) for m < rows (a multiple of 32).
- * Column blocks outside, row blocks inside: each 32-column panel of W is read from memory once and
- * then served from L1, while the activations (smaller than the weights) come from L2. */
 typedef struct {
     const bf16 *a;
     int lda, rows;
@@ -258,69 +257,77 @@ typedef struct {
     const float *residual;
 } Product;
 
-/* The column blocks part, part + parts, ... of a product. */
-static void product_part(const void *context, int part, int parts) {
-    const Product *job = context;
-    const bf16 *a = job->a;
-    const int lda = job->lda, rows = job->rows, ldo = job->ldo;
-    const Linear *layer = job->layer;
+/* block = a[m : m + 32, :] . W[:, n : n + 32], two row tiles by two column tiles. */
+static void multiply_block(const Product *job, int m, int n, float block[32][32]) {
+    const int lda = job->lda, k_pairs = job->layer->in / 2;
+    const bf16 *a = job->a, *w0 = job->layer->weight + (size_t)(n / 16) * k_pairs * 32;
+    const bf16 *w1 = w0 + (size_t)k_pairs * 32;
+    _tile_zero(0);
+    _tile_zero(1);
+    _tile_zero(2);
+    _tile_zero(3);
+    for (int k = 0; k < job->layer->in; k += 32) {
+        _tile_loadd(4, a + (size_t)m * lda + k, lda * 2);
+        _tile_loadd(5, a + (size_t)(m + 16) * lda + k, lda * 2);
+        _tile_loadd(6, w0 + (size_t)k * 16, 64);
+        _tile_loadd(7, w1 + (size_t)k * 16, 64);
+        _tile_dpbf16ps(0, 4, 6);
+        _tile_dpbf16ps(1, 4, 7);
+        _tile_dpbf16ps(2, 5, 6);
+        _tile_dpbf16ps(3, 5, 7);
+    }
+    _tile_stored(0, &block[0][0], 128);
+    _tile_stored(1, &block[0][16], 128);
+    _tile_stored(2, &block[16][0], 128);
+    _tile_stored(3, &block[16][16], 128);
+}
+
+/* Add the bias, apply the epilogue and store one 32x32 block while it is in L1. */
+static void finish_block(const Product *job, int m, int n, float block[32][32]) {
+    const __m512 bias0 = _mm512_loadu_ps(job->layer->bias + n);
+    const __m512 bias1 = _mm512_loadu_ps(job->layer->bias + n + 16);
     const enum Epilogue epilogue = job->epilogue;
-    void *out = job->out;
-    const float *residual = job->residual;
-    float block[32][32] __attribute__((aligned(64)));
-    const int k_pairs = layer->in / 2;
-    for (int n = 32 * part; n < layer->out; n += 32 * parts) {
-        const bf16 *w0 = layer->weight + (size_t)(n / 16) * k_pairs * 32;
-        const bf16 *w1 = w0 + (size_t)k_pairs * 32;
-        for (int m = 0; m < rows; m += 32) {
-            _tile_zero(0);
-            _tile_zero(1);
-            _tile_zero(2);
-            _tile_zero(3);
-            for (int k = 0; k < layer->in; k += 32) {
-                _tile_loadd(4, a + (size_t)m * lda + k, lda * 2);
-                _tile_loadd(5, a + (size_t)(m + 16) * lda + k, lda * 2);
-                _tile_loadd(6, w0 + (size_t)k * 16, 64);
-                _tile_loadd(7, w1 + (size_t)k * 16, 64);
-                _tile_dpbf16ps(0, 4, 6);
-                _tile_dpbf16ps(1, 4, 7);
-                _tile_dpbf16ps(2, 5, 6);
-                _tile_dpbf16ps(3, 5, 7);
+    for (int r = 0; r < 32; r++) {
+        __m512 v0 = _mm512_add_ps(_mm512_load_ps(&block[r][0]), bias0);
+        __m512 v1 = _mm512_add_ps(_mm512_load_ps(&block[r][16]), bias1);
+        const size_t at = (size_t)(m + r) * job->ldo + n;
+        if (epilogue == TO_BF16 || epilogue == GELU_TO_BF16) {
+            if (epilogue == GELU_TO_BF16) {
+                v0 = gelu(v0);
+                v1 = gelu(v1);
             }
-            _tile_stored(0, &block[0][0], 128);
-            _tile_stored(1, &block[0][16], 128);
-            _tile_stored(2, &block[16][0], 128);
-            _tile_stored(3, &block[16][16], 128);
-            const __m512 bias0 = _mm512_loadu_ps(layer->bias + n), bias1 = _mm512_loadu_ps(layer->bias + n + 16);
-            for (int r = 0; r < 32; r++) {
-                __m512 v0 = _mm512_add_ps(_mm512_load_ps(&block[r][0]), bias0);
-                __m512 v1 = _mm512_add_ps(_mm512_load_ps(&block[r][16]), bias1);
-                size_t at = (size_t)(m + r) * ldo + n;
-                if (epilogue == TO_BF16 || epilogue == GELU_TO_BF16) {
-                    if (epilogue == GELU_TO_BF16) {
-                        v0 = gelu(v0);
-                        v1 = gelu(v1);
-                    }
-                    store_bf16((bf16 *)out + at, v0);
-                    store_bf16((bf16 *)out + at + 16, v1);
-                } else {
-                    float *o = (float *)out + at;
-                    if (epilogue != TO_F32) {
-                        v0 = _mm512_add_ps(v0, _mm512_loadu_ps(residual + at));
-                        v1 = _mm512_add_ps(v1, _mm512_loadu_ps(residual + at + 16));
-                    }
-                    if (epilogue == ACCUMULATE_F32) {
-                        v0 = _mm512_add_ps(v0, _mm512_loadu_ps(o));
-                        v1 = _mm512_add_ps(v1, _mm512_loadu_ps(o + 16));
-                    }
-                    _mm512_storeu_ps(o, v0);
-                    _mm512_storeu_ps(o + 16, v1);
-                }
-            }
+            store_bf16((bf16 *)job->out + at, v0);
+            store_bf16((bf16 *)job->out + at + 16, v1);
+            continue;
         }
+        float *o = (float *)job->out + at;
+        if (epilogue != TO_F32) {
+            v0 = _mm512_add_ps(v0, _mm512_loadu_ps(job->residual + at));
+            v1 = _mm512_add_ps(v1, _mm512_loadu_ps(job->residual + at + 16));
+        }
+        if (epilogue == ACCUMULATE_F32) {
+            v0 = _mm512_add_ps(v0, _mm512_loadu_ps(o));
+            v1 = _mm512_add_ps(v1, _mm512_loadu_ps(o + 16));
+        }
+        _mm512_storeu_ps(o, v0);
+        _mm512_storeu_ps(o + 16, v1);
     }
 }
 
+/* The column blocks part, part + parts, ... of a product. Column blocks outside, row blocks inside:
+ * each 32-column panel of W is read from memory once and then served from L1, while the activations
+ * (smaller than the weights) come from L2. */
+static void product_part(const void *context, int part, int parts) {
+    const Product *job = context;
+    float block[32][32] __attribute__((aligned(64)));
+    for (int n = 32 * part; n < job->layer->out; n += 32 * parts)
+        for (int m = 0; m < job->rows; m += 32) {
+            multiply_block(job, m, n, block);
+            finish_block(job, m, n, block);
+        }
+}
+
+/* out[m, n] = epilogue(a[m, :] . W[:, n] + bias[n]) for m < rows (a multiple of 32). */
 static void linear(Pool *pool, const bf16 *a, int lda, int rows, const Linear *layer, enum Epilogue epilogue,
                    void *out, int ldo, const float *residual) {
     const Product job = {a, lda, rows, layer, epilogue, out, ldo, residual};
@@ -346,7 +353,8 @@ static void layer_norm_rows(const float *x, int first, int last, int channels, c
         const __m512 rstd = _mm512_set1_ps(1.0f / sqrtf(horizontal_sum(squares) / channels + norm->eps));
         for (int c = 0; c < channels; c += 16) {
             __m512 v = _mm512_mul_ps(_mm512_sub_ps(_mm512_loadu_ps(row + c), mean), rstd);
-            if (norm->gamma) v = _mm512_fmadd_ps(v, _mm512_loadu_ps(norm->gamma + c), _mm512_loadu_ps(norm->beta + c));
+            if (norm->gamma)
+                v = _mm512_fmadd_ps(v, _mm512_loadu_ps(norm->gamma + c), _mm512_loadu_ps(norm->beta + c));
             if (apply_gelu) v = gelu(v);
             if (out_bf16) store_bf16(out_bf16 + (size_t)r * channels + c, v);
             else _mm512_storeu_ps(out_f32 + (size_t)r * channels + c, v);
@@ -367,7 +375,8 @@ static void normalisation_part(const void *context, int part, int parts) {
     const Normalisation *job = context;
     const int share = (job->rows + parts - 1) / parts, first = part * share;
     const int last = first + share < job->rows ? first + share : job->rows;
-    layer_norm_rows(job->x, first, last, job->channels, job->norm, job->apply_gelu, job->out_bf16, job->out_f32);
+    layer_norm_rows(job->x, first, last, job->channels, job->norm, job->apply_gelu, job->out_bf16,
+                    job->out_f32);
 }
 
 static void layer_norm(Pool *pool, const float *x, int rows, int channels, const Norm *norm, int apply_gelu,
@@ -378,7 +387,8 @@ static void layer_norm(Pool *pool, const float *x, int rows, int channels, const
 
 /* Average pooling (kernel = stride = pool, floor mode) of a side x side token map, fp32 or bf16 in
  * (the other pointer NULL), fp32 out. */
-static void average_pool(const float *x_f32, const bf16 *x_bf16, int side, int channels, int pool, float *out) {
+static void average_pool(const float *x_f32, const bf16 *x_bf16, int side, int channels, int pool,
+                         float *out) {
     const int out_side = side / pool;
     const __m512 scale = _mm512_set1_ps(1.0f / (pool * pool));
     for (int i = 0; i < out_side; i++)
@@ -388,7 +398,8 @@ static void average_pool(const float *x_f32, const bf16 *x_bf16, int side, int c
                 for (int a = 0; a < pool; a++)
                     for (int b = 0; b < pool; b++) {
                         const size_t at = ((size_t)(i * pool + a) * side + j * pool + b) * channels + c;
-                        sum = _mm512_add_ps(sum, x_f32 ? _mm512_loadu_ps(x_f32 + at) : load_bf16(x_bf16 + at));
+                        sum = _mm512_add_ps(sum, x_f32 ? _mm512_loadu_ps(x_f32 + at)
+                                                       : load_bf16(x_bf16 + at));
                     }
                 _mm512_storeu_ps(out + ((size_t)i * out_side + j) * channels + c, _mm512_mul_ps(sum, scale));
             }
@@ -399,7 +410,8 @@ static void affine_to_bf16(const float *x, int rows, int channels, const Norm *n
     for (int r = 0; r < rows; r++)
         for (int c = 0; c < channels; c += 16) {
             __m512 v = _mm512_loadu_ps(x + (size_t)r * channels + c);
-            if (norm) v = _mm512_fmadd_ps(v, _mm512_loadu_ps(norm->gamma + c), _mm512_loadu_ps(norm->beta + c));
+            if (norm)
+                v = _mm512_fmadd_ps(v, _mm512_loadu_ps(norm->gamma + c), _mm512_loadu_ps(norm->beta + c));
             store_bf16(out + (size_t)r * channels + c, v);
         }
 }
@@ -428,11 +440,13 @@ static void pack_values(const bf16 *v, int ld, int keys, int d, bf16 *packed, in
     const __mmask32 columns = d >= 32 ? 0xffffffffu : (__mmask32)((1u << d) - 1);
     for (int pair = 0; pair < keys32 / 2; pair++) {
         const int key = 2 * pair;
-        __m512i even = key < keys ? _mm512_maskz_loadu_epi16(columns, v + (size_t)key * ld) : _mm512_setzero_si512();
+        __m512i even = key < keys ? _mm512_maskz_loadu_epi16(columns, v + (size_t)key * ld)
+                                  : _mm512_setzero_si512();
         __m512i odd = key + 1 < keys ? _mm512_maskz_loadu_epi16(columns, v + (size_t)(key + 1) * ld)
                                      : _mm512_setzero_si512();
         _mm512_storeu_si512(packed + (size_t)pair * 32, _mm512_permutex2var_epi16(even, low, odd));
-        _mm512_storeu_si512(packed + (size_t)keys32 * 16 + (size_t)pair * 32, _mm512_permutex2var_epi16(even, high, odd));
+        _mm512_storeu_si512(packed + (size_t)keys32 * 16 + (size_t)pair * 32,
+                            _mm512_permutex2var_epi16(even, high, odd));
     }
 }
 
@@ -447,7 +461,8 @@ static float softmax_row(const float *s, int keys, int keys16, int keys32, float
     __m512 total = _mm512_setzero_ps();
     for (int j = 0; j < keys16; j += 16) {
         const __mmask16 valid = keys - j >= 16 ? 0xffff : (__mmask16)((1u << (keys - j)) - 1);
-        const __m512 e = _mm512_maskz_mov_ps(valid, exp_fast(_mm512_fmsub_ps(_mm512_loadu_ps(s + j), scale16, shift)));
+        const __m512 e = _mm512_maskz_mov_ps(valid, exp_fast(_mm512_fmsub_ps(_mm512_loadu_ps(s + j), scale16,
+                                                                             shift)));
         total = _mm512_add_ps(total, e);
         store_bf16(p + j, e);
     }
@@ -467,57 +482,81 @@ typedef struct {
 } Attention;
 
 /* The heads part, part + parts, ... */
+/* One part's scratch: packed keys and values of a head, and the buffers of one 16-query block. */
+typedef struct {
+    int keys, keys16, keys32;
+    bf16 *k_packed;  /* [keys16/16][16 pairs][16][2] */
+    bf16 *v_packed;  /* [2][keys32/2][16][2] */
+    bf16 *q_block;   /* [16][32], for heads narrower than 32 */
+    bf16 *p_block;   /* [16][keys32] */
+    float *scores;   /* [16][keys16] */
+    float *o_block;  /* [16][32] */
+} HeadScratch;
+
+static HeadScratch head_scratch(float *scratch, int keys) {
+    HeadScratch h;
+    h.keys = keys;
+    h.keys16 = round_up(keys, 16);
+    h.keys32 = round_up(keys, 32);
+    h.k_packed = (bf16 *)scratch;
+    h.v_packed = h.k_packed + (size_t)h.keys16 * 32;
+    h.q_block = h.v_packed + (size_t)h.keys32 * 32;
+    h.p_block = h.q_block + 16 * 32;
+    h.scores = (float *)(h.p_block + (size_t)16 * h.keys32);
+    h.o_block = h.scores + (size_t)16 * h.keys16;
+    memset(h.q_block, 0, 16 * 32 * sizeof(bf16));
+    return h;
+}
+
+/* Queries m .. m + 15 of head h (its keys and values packed in s): scores, softmax, weighted values. */
+static void attend_block(const Attention *job, const HeadScratch *s, int h, int m) {
+    const int dim = job->dim, d = dim / job->heads;
+    float inverse[16];
+    if (d == 32) {
+        _tile_loadd(4, job->q + (size_t)m * dim + h * d, dim * 2);
+    } else {
+        for (int r = 0; r < 16; r++)
+            memcpy(s->q_block + r * 32, job->q + (size_t)(m + r) * dim + h * d, d * sizeof(bf16));
+        _tile_loadd(4, s->q_block, 64);
+    }
+    for (int nb = 0; nb < s->keys16; nb += 16) {
+        _tile_zero(0);
+        _tile_loadd(6, s->k_packed + (size_t)nb * 32, 64);
+        _tile_dpbf16ps(0, 4, 6);
+        _tile_stored(0, s->scores + nb, s->keys16 * 4);
+    }
+    const float scale = 1.0f / sqrtf((float)d);
+    for (int r = 0; r < 16; r++)
+        inverse[r] = softmax_row(s->scores + (size_t)r * s->keys16, s->keys, s->keys16, s->keys32, scale,
+                                 s->p_block + (size_t)r * s->keys32);
+    for (int half = 0; half * 16 < d; half++) {
+        _tile_zero(0);
+        for (int kk = 0; kk < s->keys32; kk += 32) {
+            _tile_loadd(4, s->p_block + kk, s->keys32 * 2);
+            _tile_loadd(6, s->v_packed + (size_t)half * s->keys32 * 16 + (size_t)kk * 16, 64);
+            _tile_dpbf16ps(0, 4, 6);
+        }
+        _tile_stored(0, s->o_block + half * 16, 128);
+    }
+    for (int r = 0; r < 16; r++)
+        for (int half = 0; half * 16 < d; half++) {
+            const int columns = d - half * 16 < 16 ? d - half * 16 : 16;
+            const __m512 o = _mm512_mul_ps(_mm512_loadu_ps(s->o_block + r * 32 + half * 16),
+                                           _mm512_set1_ps(inverse[r]));
+            _mm256_mask_storeu_epi16(job->out + (size_t)(m + r) * dim + h * d + half * 16,
+                                     (__mmask16)((1u << columns) - 1), (__m256i)_mm512_cvtneps_pbh(o));
+        }
+}
+
+/* The heads part, part + parts, ... */
 static void attention_part(const void *context, int part, int parts) {
     const Attention *job = context;
-    const bf16 *q = job->q, *kv = job->kv;
-    const int rows = job->rows, keys = job->keys, dim = job->dim, heads = job->heads;
-    bf16 *out = job->out;
-    float *scratch = job->scratch + job->scratch_floats * part;
-    const int d = dim / heads, keys16 = round_up(keys, 16), keys32 = round_up(keys, 32);
-    const float scale = 1.0f / sqrtf((float)d);
-    bf16 *k_packed = (bf16 *)scratch;                          /* [keys16/16][16 pairs][16][2] */
-    bf16 *v_packed = k_packed + (size_t)keys16 * 32;           /* [2][keys32/2][16][2] */
-    bf16 *q_block = v_packed + (size_t)keys32 * 32;            /* [16][32] */
-    bf16 *p_block = q_block + 16 * 32;                         /* [16][keys32] */
-    float *scores = (float *)(p_block + (size_t)16 * keys32);  /* [16][keys16] */
-    float *o_block = scores + (size_t)16 * keys16;             /* [16][32] */
-    float inverse[16];
-    memset(q_block, 0, 16 * 32 * sizeof(bf16));
-    for (int h = part; h < heads; h += parts) {
-        pack_keys(kv + h * d, 2 * dim, keys, d, (uint32_t *)k_packed, keys16);
-        pack_values(kv + dim + h * d, 2 * dim, keys, d, v_packed, keys32);
-        for (int m = 0; m < rows; m += 16) {
-            if (d == 32) {
-                _tile_loadd(4, q + (size_t)m * dim + h * d, dim * 2);
-            } else {
-                for (int r = 0; r < 16; r++) memcpy(q_block + r * 32, q + (size_t)(m + r) * dim + h * d, d * sizeof(bf16));
-                _tile_loadd(4, q_block, 64);
-            }
-            for (int nb = 0; nb < keys16; nb += 16) {
-                _tile_zero(0);
-                _tile_loadd(6, k_packed + (size_t)nb * 32, 64);
-                _tile_dpbf16ps(0, 4, 6);
-                _tile_stored(0, scores + nb, keys16 * 4);
-            }
-            for (int r = 0; r < 16; r++)
-                inverse[r] = softmax_row(scores + (size_t)r * keys16, keys, keys16, keys32, scale, p_block + (size_t)r * keys32);
-            for (int half = 0; half * 16 < d; half++) {
-                _tile_zero(0);
-                for (int kk = 0; kk < keys32; kk += 32) {
-                    _tile_loadd(4, p_block + kk, keys32 * 2);
-                    _tile_loadd(6, v_packed + (size_t)half * keys32 * 16 + (size_t)kk * 16, 64);
-                    _tile_dpbf16ps(0, 4, 6);
-                }
-                _tile_stored(0, o_block + half * 16, 128);
-            }
-            for (int r = 0; r < 16; r++)
-                for (int half = 0; half * 16 < d; half++) {
-                    const int columns = d - half * 16 < 16 ? d - half * 16 : 16;
-                    const __m512 o = _mm512_mul_ps(_mm512_loadu_ps(o_block + r * 32 + half * 16), _mm512_set1_ps(inverse[r]));
-                    _mm256_mask_storeu_epi16(out + (size_t)(m + r) * dim + h * d + half * 16,
-                                             (__mmask16)((1u << columns) - 1), (__m256i)_mm512_cvtneps_pbh(o));
-                }
-        }
+    const int dim = job->dim, d = dim / job->heads;
+    HeadScratch s = head_scratch(job->scratch + job->scratch_floats * part, job->keys);
+    for (int h = part; h < job->heads; h += parts) {
+        pack_keys(job->kv + h * d, 2 * dim, job->keys, d, (uint32_t *)s.k_packed, s.keys16);
+        pack_values(job->kv + dim + h * d, 2 * dim, job->keys, d, s.v_packed, s.keys32);
+        for (int m = 0; m < job->rows; m += 16) attend_block(job, &s, h, m);
     }
 }
 
@@ -644,8 +683,8 @@ static void run_block(const Neck *neck, const Block *b, const float *x, const fl
     linear(w->pool, w->attended, dim, w->rows4, &b->proj, ADD_TO_F32, attended, dim, x);
     layer_norm(w->pool, attended, tokens, dim, &b->norm2, 0, w->query, NULL);
     linear(w->pool, w->query, dim, w->rows4, &b->fc1, GELU_TO_BF16, w->hidden, neck->hidden, NULL);
-    linear(w->pool, w->hidden, neck->hidden, w->rows4, &b->fc2, accumulate ? ACCUMULATE_F32 : ADD_TO_F32, out, dim,
-           attended);
+    linear(w->pool, w->hidden, neck->hidden, w->rows4, &b->fc2, accumulate ? ACCUMULATE_F32 : ADD_TO_F32, out,
+           dim, attended);
 }
 
 /* p3 (side3^2 x dim), t4 (side4^2 x dim), t5 (side5^2 x dim) fp32 tokens -> out (side4^2 x dim) fp32. */
