@@ -19,3 +19,7 @@ class InvalidBoxError(SiamTPNError):
 
 class NotInitializedError(SiamTPNError):
     """`track()` was called before `init()`."""
+
+
+class KernelUnavailableError(SiamTPNError):
+    """A kernel of ours cannot run here: no compiler, a failed build, a CPU or model it does not support."""

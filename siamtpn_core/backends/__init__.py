@@ -2,7 +2,7 @@
 import warnings
 from typing import Dict, Tuple
 
-from ..errors import SiamTPNError
+from ..errors import KernelUnavailableError, SiamTPNError
 from ..models.siamtpn import SiamTPN
 from .base import InferenceBackend
 from .torch_backend import TorchBackend
@@ -30,7 +30,6 @@ def create_backend(name: str, model: SiamTPN, precision: str = 'fp32', template_
         from .onnxruntime_backend import OnnxRuntimeBackend
         return OnnxRuntimeBackend(model, template_size, search_size, threads)
     if name == 'amx':
-        from ..kernels.build import KernelUnavailableError
         from .amx_backend import AmxBackend
         try:
             return AmxBackend(model, template_size, search_size, threads)

@@ -3,10 +3,10 @@ from typing import Tuple
 
 import numpy as np
 
+from ..cache import cache_root
 from ..errors import SiamTPNError
 from ..models.siamtpn import SiamTPN
 from .base import check_crop, InferenceBackend
-from ..cache import cache_root
 from .onnx_export import exported_graphs
 
 _HINTS = {'fp32': 'f32', 'bf16': 'bf16'}

@@ -14,9 +14,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..errors import SiamTPNError
+from ..errors import KernelUnavailableError, SiamTPNError
 from ..models.neck import AttentionBlock, TReFPN
-from .build import cpu_flags, KernelUnavailableError, load_library
+from .build import cpu_flags, load_library
 
 SOURCE = pathlib.Path(__file__).with_name('neck_amx.c')
 REQUIRED_FLAGS = ('avx512f', 'avx512bw', 'avx512vl', 'avx512_bf16', 'amx_tile', 'amx_bf16')

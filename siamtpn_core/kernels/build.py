@@ -8,12 +8,7 @@ import subprocess
 import tempfile
 
 from ..cache import cache_root
-from ..errors import SiamTPNError
-
-
-class KernelUnavailableError(SiamTPNError):
-    """A kernel cannot run here: no compiler, a failed build, a CPU or model it does not support."""
-
+from ..errors import KernelUnavailableError
 
 FLAGS = ('-O2', '-std=c11', '-fPIC', '-shared', '-mavx512f', '-mavx512bw', '-mavx512vl', '-mavx512bf16',
          '-mfma', '-mamx-tile', '-mamx-bf16')
