@@ -1,7 +1,7 @@
 # tracker_node parameters (ros2 run siamtpn_ros tracker_node --ros-args --params-file tracker.yaml).
 tracker_node:
   ros__parameters:
-    weights: ""               # checkpoint path: official .pth.tar, bare state_dict or siamtpn_ros format
+    weights: ""               # checkpoint: official .pth.tar, bare state_dict or siamtpn_ros; "": the default model
     backend: torch            # torch (fp32 reference), onnxruntime, openvino, amx (fastest, bf16)
     precision: fp32           # fp32, or bf16 with openvino and amx
     threads: 1

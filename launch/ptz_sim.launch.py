@@ -10,13 +10,13 @@ from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
-from siamtpn_core.checkpoint import DEMO_MODEL
 
 
 def generate_launch_description() -> LaunchDescription:
     config = os.path.join(get_package_share_directory('siamtpn_ros'), 'config')
     return LaunchDescription([
-        DeclareLaunchArgument('weights', default_value=str(DEMO_MODEL), description='SiamTPN checkpoint'),
+        DeclareLaunchArgument('weights', default_value='',
+                              description='SiamTPN checkpoint; empty: the shipped default model'),
         DeclareLaunchArgument('seed', default_value='7'),
         DeclareLaunchArgument('target_speed', default_value='1.0'),
         Node(package='siamtpn_ros', executable='ptz_sim_node', name='ptz_sim_node', output='screen',

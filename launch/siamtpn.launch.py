@@ -13,7 +13,8 @@ def generate_launch_description() -> LaunchDescription:
     weights = LaunchConfiguration('weights')
     image = LaunchConfiguration('image')
     return LaunchDescription([
-        DeclareLaunchArgument('weights', description='SiamTPN checkpoint path'),
+        DeclareLaunchArgument('weights', default_value='',
+                              description='SiamTPN checkpoint path; empty: the shipped default model'),
         DeclareLaunchArgument('image', default_value='/camera/image_raw', description='camera image topic'),
         DeclareLaunchArgument('camera_info', default_value='/camera/camera_info'),
         Node(package='siamtpn_ros', executable='tracker_node', name='tracker_node', output='screen',

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from siamtpn_core import Tracker
-from siamtpn_core.checkpoint import DEMO_MODEL
+from siamtpn_core.checkpoint import DEFAULT_MODEL
 from siamtpn_core.evaluation.metrics import iou
 from siamtpn_core.sequences import list_frames, read_groundtruth, read_rgb
 from siamtpn_core.synthetic import ProceduralSequence
@@ -99,7 +99,7 @@ def main() -> int:
     """Run every configuration and print the table."""
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('--weights', default=str(DEMO_MODEL))
+    parser.add_argument('--weights', default=str(DEFAULT_MODEL))
     parser.add_argument('--sizes', type=int, nargs='+', default=[320, 256])
     parser.add_argument('--threads', type=int, nargs='+', default=[1, 2])
     parser.add_argument('--frames', type=int, default=40, help='frames per sequence')

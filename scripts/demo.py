@@ -1,6 +1,6 @@
 """The main job, end to end, on an embedded default.
 
-The PTZ simulator is the camera, tracker_node runs the shipped demo model, ptz_controller_node steers
+The PTZ simulator is the camera, tracker_node runs the shipped default model, ptz_controller_node steers
 the simulated head; the operator sets the target through the parameter service. Everything is recorded
 to a bag, and the run leaves an annotated video, a plot and a summary.
 
@@ -22,7 +22,7 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 from tqdm import tqdm
 from vision_msgs.msg import Detection2D
 
-from siamtpn_core.checkpoint import DEMO_MODEL
+from siamtpn_core.checkpoint import DEFAULT_MODEL
 from siamtpn_ros.bag_io import BagWriter, detection_box
 from siamtpn_ros.client_node import ClientNode, stop_on_ctrl_c
 from siamtpn_ros.launching import isolated_ros_environment, start_node, stop_node
@@ -87,7 +87,7 @@ def run_simulation(args, env: Dict[str, str], bag: str) -> None:
     """Run simulator, tracker and controller live, recorded to `bag`."""
     logs = os.path.join(args.output, 'logs')
     os.makedirs(logs, exist_ok=True)
-    say('1/5', 'starting ptz_sim_node (640x360 at 15 Hz), tracker_node (demo model, 1 thread) and '
+    say('1/5', 'starting ptz_sim_node (640x360 at 15 Hz), tracker_node (default model, 1 thread) and '
         'ptz_controller_node')
     processes = [
         start_node('ptz_sim_node', {'seed': args.seed, 'rate_hz': SIM_RATE_HZ, 'target_speed': args.speed,
@@ -186,14 +186,14 @@ def main() -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--duration', type=float, default=30.0, help='seconds of simulated time')
     parser.add_argument('--output', default='output/demo')
-    parser.add_argument('--weights', default='', help='checkpoint (default: the shipped demo model)')
+    parser.add_argument('--weights', default='', help='checkpoint (default: the shipped default model)')
     parser.add_argument('--seed', type=int, default=7)
     parser.add_argument('--speed', type=float, default=1.0, help='target speed factor')
     parser.add_argument('--bag', help='replay this bag instead of the simulator')
     parser.add_argument('--box', type=float, nargs=4, metavar=('X', 'Y', 'W', 'H'),
                         help='initial box for --bag')
     args = parser.parse_args()
-    args.weights = args.weights or str(DEMO_MODEL)
+    args.weights = args.weights or str(DEFAULT_MODEL)
     if not os.path.isfile(args.weights):
         print(f'demo: no model at {args.weights}', file=sys.stderr)
         return 2

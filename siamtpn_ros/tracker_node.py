@@ -19,6 +19,7 @@ from std_srvs.srv import Trigger
 from vision_msgs.msg import Detection2D
 
 from siamtpn_core import Tracker, TrackState
+from siamtpn_core.checkpoint import DEFAULT_MODEL
 from siamtpn_core.errors import SiamTPNError
 
 from . import messages, tracker_parameters as params
@@ -97,8 +98,10 @@ class TrackerNode(Node):
             if reason:
                 raise SiamTPNError(f'parameter {reason}')
         if not weights:
-            raise SiamTPNError("parameter 'weights' is empty: give the checkpoint path "
-                               '(-p weights:=/path/to/checkpoint.pth.tar)')
+            weights = str(DEFAULT_MODEL)
+            self.get_logger().info(f"parameter 'weights' is empty: loading the default model {weights}")
+        else:
+            self.get_logger().info(f'loading weights {weights}')
         reason = params.check_backend(self._param('backend'), self._param('precision'))
         if reason:
             raise SiamTPNError(f'parameter {reason}')
@@ -308,8 +311,9 @@ def main(args: Optional[List[str]] = None) -> int:
     """Entry point of `ros2 run siamtpn_ros tracker_node`."""
     argv = sys.argv if args is None else args
     if '--help' in argv or '-h' in argv:
-        print('usage: tracker_node --ros-args -p weights:=/path/ckpt.pth.tar '
-              '-r image:=/camera/image_raw\n'
+        print('usage: tracker_node [--ros-args [-p weights:=/path/ckpt.pth.tar] '
+              '-r image:=/camera/image_raw]\n'
+              f'weights default to the shipped model {DEFAULT_MODEL}\n'
               f"parameters: {', '.join(params.DEFAULTS)}, target_box")
         return 0
     # The network releases the GIL inside each op and takes it back between ops; with the default

@@ -7,7 +7,8 @@ from rclpy.parameter import Parameter
 
 # name -> (default, description)
 DEFAULTS: Dict[str, Tuple[Any, str]] = {
-    'weights': ('', 'checkpoint: official .pth.tar, bare state_dict or siamtpn_ros format'),
+    'weights': ('', 'checkpoint: official .pth.tar, bare state_dict or siamtpn_ros format; '
+                    'empty: the shipped default model'),
     'backend': ('torch', 'inference backend'),
     'precision': ('fp32', 'inference precision'),
     'threads': (1, 'CPU threads for inference'),

@@ -11,7 +11,7 @@ from conftest import SEQUENCES, require
 from siamtpn_core import load_model, SiamTPNError, Tracker
 from siamtpn_core.backends import create_backend
 from siamtpn_core.backends.onnx_export import exported_graphs
-from siamtpn_core.checkpoint import DEMO_MODEL
+from siamtpn_core.checkpoint import DEFAULT_MODEL
 from siamtpn_core.evaluation.metrics import iou
 from siamtpn_core.kernels.amx_neck import amx_available
 from siamtpn_core.synthetic import ProceduralSequence
@@ -85,13 +85,13 @@ def test_bf16_score_map_error_on_the_official_trace(reference_dir, reference_che
 
 @pytest.mark.parametrize('backend', ['openvino', 'amx'])
 def test_bf16_backend_boxes_agree_with_the_fp32_reference(backend):
-    """Teacher-forced frames of a generated sequence, the trained demo model (random weights cannot tell)."""
+    """Teacher-forced frames of a generated sequence and the shipped model (random weights cannot tell)."""
     _needs('openvino')
     if backend == 'amx' and not amx_available():
         pytest.skip('CPU without AMX: the amx backend runs openvino')
     sequence = ProceduralSequence(5, length=41, size=(480, 640))
     frames = [sequence.frame(i) for i in range(41)]
-    trackers = [Tracker.from_checkpoint(str(DEMO_MODEL), backend=name, precision=precision)
+    trackers = [Tracker.from_checkpoint(str(DEFAULT_MODEL), backend=name, precision=precision)
                 for name, precision in (('torch', 'fp32'), (backend, 'bf16'))]
     assert trackers[1].backend.name == backend and trackers[1].settings()['backend'] == backend
     for tracker in trackers:

@@ -8,16 +8,16 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
-from siamtpn_core.checkpoint import DEMO_MODEL
+from siamtpn_core.checkpoint import DEFAULT_MODEL
 from siamtpn_ros.bag_io import detection_box, read_messages, stamp_ns
 
-MODEL = DEMO_MODEL
+MODEL = DEFAULT_MODEL
 
 
 @pytest.fixture(scope='module')
 def demo(tmp_path_factory, ros_env):
     if not MODEL.is_file():
-        pytest.skip(f'the demo model {MODEL} is not in this checkout')
+        pytest.skip(f'the default model {MODEL} is not in this checkout')
     out = tmp_path_factory.mktemp('demo')
     result = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'demo.py'), '--duration', '6', '--output',
                              str(out)], env=ros_env, capture_output=True, text=True, timeout=400)
@@ -76,7 +76,7 @@ def test_summary_agrees_with_the_recorded_bag(demo) -> None:
 
 def test_demo_replays_a_users_bag_with_ope_metrics(tmp_path, ros_env) -> None:
     if not MODEL.is_file():
-        pytest.skip(f'the demo model {MODEL} is not in this checkout')
+        pytest.skip(f'the default model {MODEL} is not in this checkout')
     from conftest import EXECUTABLES
     from siamtpn_core.synthetic import ProceduralSequence
     ProceduralSequence(5, length=12, size=(240, 320)).write(tmp_path / 'seq')

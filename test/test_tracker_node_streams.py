@@ -84,13 +84,11 @@ def test_fast_stream_keeps_up_with_newest_frame(ros_env, project_checkpoint):
         node.close()
 
 
-@pytest.mark.parametrize('weights, message', [('', "parameter 'weights' is empty"),
-                                              ('/no/such/file.pth', 'checkpoint file not found')])
-def test_missing_weights_exit_non_zero_with_clear_error(ros_env, weights, message):
-    process = start_node('tracker_node', ros_env, {'weights': f'"{weights}"' if not weights else weights})
+def test_missing_weights_exit_non_zero_with_clear_error(ros_env):
+    process = start_node('tracker_node', ros_env, {'weights': '/no/such/file.pth'})
     output, _ = process.communicate(timeout=60)
     assert process.returncode != 0
-    assert message in output and 'weights' in output
+    assert 'checkpoint file not found' in output and "parameter 'weights'" in output
 
 
 def test_corrupt_weights_exit_non_zero(ros_env, tmp_path):

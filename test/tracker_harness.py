@@ -59,8 +59,9 @@ class TrackerUnderTest:
     """A running tracker_node and a client that feeds it frames one at a time (lockstep)."""
 
     def __init__(self, env: dict, weights, **parameters) -> None:
-        params = {'weights': str(weights), 'image_reliability': 'reliable', 'score_threshold': 0.0,
-                  'max_frame_age_ms': 0.0, **parameters}
+        """`weights` None starts the node without the parameter (on the default model)."""
+        params = {'image_reliability': 'reliable', 'score_threshold': 0.0, 'max_frame_age_ms': 0.0,
+                  **({} if weights is None else {'weights': str(weights)}), **parameters}
         self.process = start_node('tracker_node', env, params, remaps=['image:=/test/image'])
         self.client = Client('tracker_test_client')
         node = self.client.node

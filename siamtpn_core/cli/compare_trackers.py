@@ -17,7 +17,7 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from ..checkpoint import DEMO_MODEL
+from ..checkpoint import DEFAULT_MODEL
 from ..evaluation.metrics import evaluate, iou
 from ..evaluation.report import format_table, plot_curves, plot_iou_over_time, write_json
 from ..evaluation.trackers import available_trackers, make_tracker, run_sequence
@@ -110,7 +110,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument('--sequences', help='a folder of sequence folders, or one sequence')
     parser.add_argument('--procedural', type=int, default=0, metavar='N',
                         help='instead, N held-out procedural sequences (written under --output)')
-    parser.add_argument('--weights', default='', help='SiamTPN checkpoint (default: the shipped demo model)')
+    parser.add_argument('--weights', default='',
+                        help='SiamTPN checkpoint (default: the shipped default model)')
     parser.add_argument('--trackers', default=DEFAULT_TRACKERS)
     parser.add_argument('--nanotrack-dir', default='', help='folder with the NanoTrack v2 ONNX files')
     parser.add_argument('--output', default='output/peers')
@@ -126,7 +127,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             return 2
     else:
         parser.error('give --sequences or --procedural N')
-    weights = args.weights or (str(DEMO_MODEL) if DEMO_MODEL.is_file() else '')
+    weights = args.weights or (str(DEFAULT_MODEL) if DEFAULT_MODEL.is_file() else '')
     os.makedirs(args.output, exist_ok=True)
     try:
         compare(folders, [t.strip() for t in args.trackers.split(',') if t.strip()], weights,

@@ -8,7 +8,9 @@ import sys
 from dataclasses import replace
 from typing import List, Optional, Sequence, Tuple
 
+from ..errors import CheckpointError
 from ..models.config import PRESETS
+from ..training.pairs import PairSettings
 from ..training.datasets import DatasetEntryError, PairSource, open_source
 from ..training.trainer import Trainer, TrainSettings, export_model, latest_checkpoint
 
@@ -49,15 +51,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--stage-channels', type=int, nargs=4, metavar=('STEM', 'C2', 'C3', 'C4'),
                    help='override the ShuffleNetV2 widths (0.5x: 24 48 96 192; 1.0x: 24 116 232 464)')
     for name in ('epochs', 'lr_drop_epoch', 'pairs_per_epoch', 'batch_size', 'seed', 'workers', 'threads',
-                 'log_every'):
+                 'log_every', 'backbone_frozen_epochs', 'backbone_trained_stages'):
         p.add_argument('--' + name.replace('_', '-'), type=int, default=getattr(defaults, name))
     for name in ('lr', 'backbone_lr_scale', 'weight_decay', 'grad_clip', 'max_minutes'):
         p.add_argument('--' + name.replace('_', '-'), type=float, default=getattr(defaults, name))
     p.add_argument('--train-stem', action='store_true', help='train conv1 (frozen in the recipe)')
     p.add_argument('--train-backbone-norm', action='store_true',
                    help='train the backbone BatchNorms (frozen in the recipe; helps from scratch)')
+    p.add_argument('--blur-probability', type=float, default=0.0,
+                   help='chance per crop of a Gaussian, motion or low-resolution blur')
     p.add_argument('--backbone-weights', default='',
-                   help='ImageNet ShuffleNetV2 weights (torchvision layout)')
+                   help='pretrained ShuffleNetV2 weights: a NanoDet checkpoint or a torchvision state_dict')
     p.add_argument('--resume', default='', help="a checkpoint to continue from, or 'auto' for the latest")
     p.add_argument('--export', default='', help='after training, write the final weights here (deployable)')
     return p
@@ -80,14 +84,24 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         backbone_lr_scale=args.backbone_lr_scale, weight_decay=args.weight_decay, grad_clip=args.grad_clip,
         freeze_stem=not args.train_stem, freeze_backbone_norm=not args.train_backbone_norm, seed=args.seed,
         workers=args.workers, threads=args.threads, log_every=args.log_every, max_minutes=args.max_minutes,
-        backbone_weights=args.backbone_weights)
+        backbone_weights=args.backbone_weights, backbone_frozen_epochs=args.backbone_frozen_epochs,
+        backbone_trained_stages=args.backbone_trained_stages)
+    if not 0 <= args.backbone_trained_stages <= 3:
+        print('train: --backbone-trained-stages must be 0 to 3', file=sys.stderr)
+        return 2
+    pair_settings = PairSettings(template_size=model.template_size, search_size=model.search_size,
+                                 blur_probability=args.blur_probability)
     try:
         sources, ratios = parse_data(args.data or ['procedural:1'], args.seed)
     except (DatasetEntryError, ValueError) as exc:
         print(f'train: {exc}', file=sys.stderr)
         return 2
     os.makedirs(args.output, exist_ok=True)
-    trainer = Trainer(model, settings, sources, ratios)
+    try:
+        trainer = Trainer(model, settings, sources, ratios, pair_settings)
+    except CheckpointError as exc:
+        print(f'train: {exc}', file=sys.stderr)
+        return 2
     resume = latest_checkpoint(args.output) if args.resume == 'auto' else args.resume
     if resume:
         trainer.resume(resume)

@@ -8,7 +8,7 @@ import numpy as np
 import torch
 
 from ..backends.base import IMAGENET_MEAN, IMAGENET_STD
-from ..preprocessing import crop_square
+from ..preprocessing import crop_square, sample_target
 from .datasets import FramePair
 
 
@@ -25,6 +25,7 @@ class PairSettings:
     gray_probability: float = 0.05
     flip_probability: float = 0.5
     brightness_jitter: float = 0.2
+    blur_probability: float = 0.0   # per crop: see `degrade`
     positive_centerness: float = 0.01
 
 
@@ -39,24 +40,46 @@ def jitter_box(box: np.ndarray, rng: np.random.Generator, center_jitter: float,
 
 def crop_pair_frame(image: np.ndarray, crop_box: np.ndarray, target_box: np.ndarray, factor: float,
                     output_size: int) -> Optional[Tuple[np.ndarray, np.ndarray]]:
-    """Square crop of side ceil(sqrt(w·h)·factor) around `crop_box`, resized in one affine warp.
+    """Crop as the tracker does (`sample_target`) around `crop_box`; return it and `target_box` in it.
 
-    Returns the crop and `target_box` in crop pixels, or None when the crop holds no image pixel.
+    Training on the crop the tracker makes at run time (same corner rounding, half-pixel resize and
+    black last row/column at the image edge) keeps what the network learns equal to what it sees.
+    Returns None when the box is too small to crop or the crop holds no image pixel.
     """
     try:
         x1, y1, side = crop_square(crop_box, factor)
-    except ValueError:  # box too small to crop
+    except ValueError:
         return None
     height, width = image.shape[:2]
     if x1 >= width or y1 >= height or x1 + side <= 0 or y1 + side <= 0:
         return None
-    scale = output_size / side
-    matrix = np.float32([[scale, 0, -scale * x1], [0, scale, -scale * y1]])
-    crop = cv2.warpAffine(image, matrix, (output_size, output_size), flags=cv2.INTER_LINEAR,
-                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    crop = sample_target(image, crop_box, factor, output_size)
+    scale = crop.resize_factor
     box = np.array([(target_box[0] - x1) * scale, (target_box[1] - y1) * scale,
                     target_box[2] * scale, target_box[3] * scale])
-    return crop, box
+    return crop.patch, box
+
+
+def degrade(crop: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Blur a crop as a camera or a resize would: Gaussian, motion in a random direction or low resolution.
+
+    Training frames are stored small (targets of at most 40 px), so their crops are upsampled; a sharp
+    run-time crop or a blurred fast target must not look foreign to the network.
+    """
+    kind = rng.integers(3)
+    if kind == 0:
+        return cv2.GaussianBlur(crop, (0, 0), float(rng.uniform(0.5, 2.0)))
+    if kind == 1:
+        length = int(rng.integers(3, 10))
+        kernel = np.zeros((length, length), np.float32)
+        kernel[length // 2, :] = 1.0 / length
+        middle = (length - 1) / 2
+        rotation = cv2.getRotationMatrix2D((middle, middle), float(rng.uniform(0, 180)), 1)
+        kernel = cv2.warpAffine(kernel, rotation, (length, length))
+        return cv2.filter2D(crop, -1, kernel / max(float(kernel.sum()), 1e-6))
+    side = crop.shape[0]
+    small = max(8, int(side * rng.uniform(0.3, 0.7)))
+    return cv2.resize(cv2.resize(crop, (small, small), interpolation=cv2.INTER_AREA), (side, side))
 
 
 def to_tensor(crop: np.ndarray) -> torch.Tensor:
@@ -128,6 +151,9 @@ class PairProcessor:
         if rng.random() < s.flip_probability:
             template, search = np.ascontiguousarray(template[:, ::-1]), np.ascontiguousarray(search[:, ::-1])
             box = np.array([s.search_size - box[0] - box[2], box[1], box[2], box[3]])
+        if s.blur_probability:
+            template, search = (degrade(c, rng) if rng.random() < s.blur_probability else c
+                                for c in (template, search))
         gain = rng.uniform(1.0 - s.brightness_jitter, 1.0 + s.brightness_jitter)
         template, search = (cv2.convertScaleAbs(c, alpha=gain) for c in (template, search))
         return template, search, box

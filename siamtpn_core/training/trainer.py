@@ -14,8 +14,9 @@ from torch import nn
 from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
-from ..checkpoint import load_state_dict, save_checkpoint
+from ..checkpoint import save_checkpoint
 from ..models.config import SiamTPNConfig
+from ..models.pretrained import load_backbone_weights
 from ..models.siamtpn import SiamTPN
 from .datasets import PairSource
 from .losses import LossWeights, siamtpn_loss
@@ -47,6 +48,10 @@ class TrainSettings:
     log_every: int = 10
     max_minutes: float = 0.0
     backbone_weights: str = ''
+    # Small data: the pretrained backbone stays fixed for the first epochs, then only its last
+    # `backbone_trained_stages` stages (of 3) train, at lr * backbone_lr_scale.
+    backbone_frozen_epochs: int = 0
+    backbone_trained_stages: int = 3
     loss_weights: LossWeights = field(default_factory=LossWeights)
 
 
@@ -79,16 +84,18 @@ class Trainer:
         self.model_config = model_config
         self.model = SiamTPN(model_config).to(self.device)
         if settings.backbone_weights:
-            load_backbone_weights(self.model, settings.backbone_weights)
+            report = load_backbone_weights(self.model.backbone.body, settings.backbone_weights)
+            if self.is_main:
+                print(report.summary())
         self._freeze()
+        self._trainable = {n: p.requires_grad for n, p in self.model.named_parameters()}
         self.network: nn.Module = self.model
-        if self.context['world'] > 1:
-            self.network = DistributedDataParallel(self.model)
         self.optimizer = torch.optim.AdamW(self._parameter_groups(), lr=settings.lr,
                                            weight_decay=settings.weight_decay)
         self.scheduler = torch.optim.lr_scheduler.StepLR(self.optimizer, settings.lr_drop_epoch, gamma=0.1)
         pair_settings = pair_settings or PairSettings(template_size=model_config.template_size,
                                                       search_size=model_config.search_size)
+        self.pair_settings = pair_settings
         processor = PairProcessor(pair_settings, model_config.feature_size(pair_settings.search_size))
         self.dataset = PairDataset(sources, ratios, processor, settings.pairs_per_epoch, settings.seed)
         self.epoch = 0
@@ -112,13 +119,37 @@ class Trainer:
                 for parameter in module.parameters():
                     parameter.requires_grad_(False)
 
+    def _backbone_stages_for(self, epoch: int) -> int:
+        """How many of the backbone's last stages train in `epoch` (1-based)."""
+        if epoch <= self.settings.backbone_frozen_epochs:
+            return 0
+        return self.settings.backbone_trained_stages
+
+    def _apply_schedule(self, epoch: int) -> None:
+        """Set which backbone parameters train this epoch; (re)wrap the model for DDP when that changes.
+
+        DDP fixes the set of parameters it reduces when it is built, so a change of the set needs a new
+        wrapper. Frozen parameters keep no gradient, so AdamW leaves them (and their moments) alone.
+        """
+        stages = self._backbone_stages_for(epoch)
+        trained = tuple(f'backbone.body.stage{i}.' for i in range(5 - stages, 5)) if stages else ()
+        changed = False
+        for name, parameter in self.model.named_parameters():
+            wanted = self._trainable[name] and (not name.startswith('backbone.') or name.startswith(trained))
+            if parameter.requires_grad != wanted:
+                parameter.requires_grad_(wanted)
+                parameter.grad = None
+                changed = True
+        if self.context['world'] > 1 and (changed or self.network is self.model):
+            self.network = DistributedDataParallel(self.model)
+
     def _backbone_norms(self) -> List[nn.Module]:
         return [m for m in self.model.backbone.modules() if isinstance(m, nn.BatchNorm2d)]
 
     def _parameter_groups(self) -> List[Dict[str, Any]]:
         backbone, rest = [], []
         for name, parameter in self.model.named_parameters():
-            if parameter.requires_grad:
+            if self._trainable[name]:
                 (backbone if name.startswith('backbone.') else rest).append(parameter)
         backbone_lr = self.settings.lr * self.settings.backbone_lr_scale
         return [{'params': rest}, {'params': backbone, 'lr': backbone_lr}]
@@ -151,6 +182,7 @@ class Trainer:
             persistent_workers=False)
 
     def _train_epoch(self, epoch: int) -> None:
+        self._apply_schedule(epoch)
         self.dataset.set_epoch(epoch)
         self.network.train()
         if self.settings.freeze_backbone_norm:
@@ -197,7 +229,8 @@ class Trainer:
                     'optimizer': self.optimizer.state_dict(), 'lr_scheduler': self.scheduler.state_dict(),
                     'siamtpn_config': asdict(self.model_config), 'history': self.history,
                     'train_settings': {k: v for k, v in asdict(self.settings).items()
-                                       if k != 'loss_weights'}},
+                                       if k != 'loss_weights'},
+                    'pair_settings': asdict(self.pair_settings)},
                    temporary)
         os.replace(temporary, path)
 
@@ -224,16 +257,6 @@ class Trainer:
         with open(os.path.join(out, 'train_summary.json'), 'w') as handle:
             json.dump(summary, handle, indent=2)
         plot_losses(self.history, os.path.join(out, 'loss.png'))
-
-
-def load_backbone_weights(model: SiamTPN, path: str) -> None:
-    """Load ImageNet ShuffleNetV2 weights (torchvision layout) into the backbone; conv5/fc are dropped."""
-    state, _ = load_state_dict(path) if path.endswith('.tar') else (torch.load(path, weights_only=True), {})
-    body = model.backbone.body.state_dict()
-    usable = {k: v for k, v in state.items() if k in body and tuple(v.shape) == tuple(body[k].shape)}
-    if not usable:
-        raise ValueError(f'{path}: no ShuffleNetV2 backbone weights matching this model')
-    model.backbone.body.load_state_dict(usable, strict=False)
 
 
 def export_model(checkpoint: str, path: str) -> None:
