@@ -21,3 +21,19 @@ def test_side_by_side_table_on_a_generated_sequence(tmp_path, project_checkpoint
     assert all(0.0 <= row['auc'] <= 1.0 and row['fps'] > 0 for row in summary['overall'])
     assert (tmp_path / 'out' / 'seq_curves.png').stat().st_size > 1000
     assert 'SiamTPN' in (tmp_path / 'out' / 'table.md').read_text()
+
+
+def test_one_row_per_checkpoint_and_a_missing_one_is_named(tmp_path, project_checkpoint) -> None:
+    from siamtpn_core.checkpoint import save_random_checkpoint
+    other = tmp_path / 'other.pt'
+    save_random_checkpoint(str(other), seed=5)
+    ProceduralSequence(9, length=8, size=(240, 320)).write(tmp_path / 'seq')
+    code = main(['--sequences', str(tmp_path / 'seq'), '--trackers', 'siamtpn',
+                 '--weights', f'first={project_checkpoint}', str(other), f'gone={tmp_path / "absent.pt"}',
+                 '--output', str(tmp_path / 'out')])
+    assert code == 0
+    summary = json.loads((tmp_path / 'out' / 'summary.json').read_text())
+    assert {row['tracker'] for row in summary['overall']} == {'SiamTPN (first)', 'SiamTPN (other)'}
+    rows = {row['tracker']: row for row in summary['per_sequence']}
+    assert rows['SiamTPN (first)']['auc'] != rows['SiamTPN (other)']['auc']  # two networks really ran
+    assert 'absent.pt' in summary['skipped']['siamtpn:gone']

@@ -1,26 +1,28 @@
 """compare_trackers: SiamTPN beside CSRT, KCF, MIL and NanoTrack v2 on the same sequences and metrics.
 
-    compare_trackers --sequences ../shared/data/sequences --weights MODEL
-                     [--trackers siamtpn,csrt,kcf,mil,nanotrack]
+    compare_trackers --sequences ../shared/data/sequences [--weights [LABEL=]CKPT ...]
+                     [--trackers siamtpn,csrt,kcf,mil,nanotrack] [--backend torch --precision fp32]
                      [--nanotrack-dir ../shared/peers/nanotrack_v2] [--output output/peers]
 
 Every tracker runs one-pass (OPE) on every sequence, on one thread, initialised with the first
-ground-truth box. Prints and writes the side-by-side table (AUC, precision@20, FPS) per tracker over all
-sequences and per sequence, with success/precision plots. CSRT and KCF need the evaluation extra
+ground-truth box; 'siamtpn' runs once per checkpoint given to --weights (default: the shipped model).
+Prints and writes the side-by-side table (AUC, precision@20, FPS) per tracker over all sequences and per
+sequence, with success/precision plots. CSRT and KCF need the evaluation extra
 (scripts/setup_eval_extra.sh); trackers that cannot run are listed with the reason.
 """
 import argparse
+import functools
 import os
 import pathlib
 import sys
-from typing import Dict, List, Optional, Sequence
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
 from ..checkpoint import DEFAULT_MODEL
 from ..evaluation.metrics import evaluate, iou
 from ..evaluation.report import format_table, plot_curves, plot_iou_over_time, write_json
-from ..evaluation.trackers import available_trackers, make_tracker, run_sequence
+from ..evaluation.trackers import available_trackers, make_tracker, run_sequence, SequenceTracker
 from ..sequences import groundtruth_array, list_frames, read_rgb, SequenceError
 
 DEFAULT_TRACKERS = 'siamtpn,csrt,kcf,mil,nanotrack'
@@ -50,14 +52,29 @@ def write_procedural_sequences(folder: pathlib.Path, count: int, length: int = 1
     return out
 
 
-def compare(sequence_dirs: Sequence[pathlib.Path], trackers: Sequence[str], weights: str, nanotrack_dir: str,
+def tracker_factories(trackers: Sequence[str], weights: Sequence[Tuple[str, str]], nanotrack_dir: str,
+                      **settings: object) -> Dict[str, Callable[[], SequenceTracker]]:
+    """Key -> factory for every tracker to run; 'siamtpn' becomes one entry per (label, checkpoint)."""
+    factories: Dict[str, Callable[[], SequenceTracker]] = {}
+    for name in trackers:
+        if name != 'siamtpn':
+            factories[name] = functools.partial(make_tracker, name, nanotrack_dir=nanotrack_dir)
+            continue
+        single = len(weights) == 1
+        for label, path in weights or [('', '')]:
+            factories[f'siamtpn:{label}' if label else 'siamtpn'] = functools.partial(
+                make_tracker, 'siamtpn', path, label='' if single else label, **settings)
+    return factories
+
+
+def compare(sequence_dirs: Sequence[pathlib.Path], factories: Dict[str, Callable[[], SequenceTracker]],
             output: str) -> List[Dict[str, object]]:
     """Run every tracker on every sequence; write reports; returns the overall rows."""
-    reasons = available_trackers(trackers, weights, nanotrack_dir)
+    reasons = available_trackers(factories)
     for name, reason in reasons.items():
         if reason:
             print(f'skipping {name}: {reason}')
-    runnable = [t for t in trackers if not reasons[t]]
+    runnable = [t for t in factories if not reasons[t]]
     pooled: Dict[str, Dict[str, list]] = {t: {'pred': [], 'truth': [], 'times': []} for t in runnable}
     per_sequence = []
     display: Dict[str, str] = {}  # tracker key -> the name it reports
@@ -66,7 +83,7 @@ def compare(sequence_dirs: Sequence[pathlib.Path], trackers: Sequence[str], weig
         print(f'{folder.name}: {len(frames)} frames', flush=True)
         results, overlaps = {}, {}
         for name in runnable:
-            tracker = make_tracker(name, weights, nanotrack_dir)
+            tracker = factories[name]()
             display[name] = tracker.name
             predicted, times = run_sequence(tracker, frames, tuple(truth[0]), progress=True)
             result = evaluate(predicted, truth)
@@ -103,6 +120,13 @@ def compare(sequence_dirs: Sequence[pathlib.Path], trackers: Sequence[str], weig
     return overall
 
 
+def parse_weights(spec: str) -> Tuple[str, str]:
+    """'LABEL=PATH' or 'PATH' (labelled by the file name without its extension) to (label, path)."""
+    label, _, path = spec.rpartition('=')
+    path = path or spec
+    return label or pathlib.Path(path).name.split('.')[0], path
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of `compare_trackers`."""
     parser = argparse.ArgumentParser(description=__doc__,
@@ -110,8 +134,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument('--sequences', help='a folder of sequence folders, or one sequence')
     parser.add_argument('--procedural', type=int, default=0, metavar='N',
                         help='instead, N held-out procedural sequences (written under --output)')
-    parser.add_argument('--weights', default='',
-                        help='SiamTPN checkpoint (default: the shipped default model)')
+    parser.add_argument('--weights', nargs='+', default=[], metavar='[LABEL=]CKPT',
+                        help='SiamTPN checkpoints, each run as its own tracker (default: the shipped model)')
+    parser.add_argument('--backend', default='torch', help='SiamTPN inference backend')
+    parser.add_argument('--precision', default='fp32', help='SiamTPN inference precision')
     parser.add_argument('--trackers', default=DEFAULT_TRACKERS)
     parser.add_argument('--nanotrack-dir', default='', help='folder with the NanoTrack v2 ONNX files')
     parser.add_argument('--output', default='output/peers')
@@ -127,11 +153,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             return 2
     else:
         parser.error('give --sequences or --procedural N')
-    weights = args.weights or (str(DEFAULT_MODEL) if DEFAULT_MODEL.is_file() else '')
+    weights = [parse_weights(spec) for spec in args.weights] or [('default', str(DEFAULT_MODEL))]
+    names = [t.strip() for t in args.trackers.split(',') if t.strip()]
+    factories = tracker_factories(names, weights, args.nanotrack_dir, backend=args.backend,
+                                  precision=args.precision)
     os.makedirs(args.output, exist_ok=True)
     try:
-        compare(folders, [t.strip() for t in args.trackers.split(',') if t.strip()], weights,
-                args.nanotrack_dir, args.output)
+        compare(folders, factories, args.output)
     except SequenceError as exc:
         print(f'compare_trackers: {exc}', file=sys.stderr)
         return 2

@@ -84,13 +84,20 @@ class OpenCvSequenceTracker(SequenceTracker):
         return tuple(float(v) for v in box) if ok else None
 
 
-def make_tracker(name: str, weights: str = '', nanotrack_dir: str = '') -> SequenceTracker:
-    """Create a tracker by name: siamtpn, csrt, kcf, mil or nanotrack."""
+def make_tracker(name: str, weights: str = '', nanotrack_dir: str = '', label: str = '',
+                 **settings: object) -> SequenceTracker:
+    """Create a tracker by name: siamtpn, csrt, kcf, mil or nanotrack.
+
+    A SiamTPN tracker reports itself as 'SiamTPN (label)' when `label` is given; `settings` go to
+    `Tracker.from_checkpoint` (backend, precision, ...).
+    """
     cv2.setNumThreads(1)
     if name == 'siamtpn':
         if not weights:
             raise TrackerUnavailable('SiamTPN needs --weights')
-        return SiamTPNSequenceTracker(weights)
+        if not os.path.isfile(weights):
+            raise TrackerUnavailable(f'SiamTPN weights not found: {weights}')
+        return SiamTPNSequenceTracker(weights, f'SiamTPN ({label})' if label else 'SiamTPN', **settings)
     if name in ('csrt', 'kcf', 'mil', 'nanotrack'):
         return OpenCvSequenceTracker(name, nanotrack_dir)
     raise TrackerUnavailable(f'unknown tracker {name!r}')
@@ -116,13 +123,13 @@ def run_sequence(tracker: SequenceTracker, frames: Sequence[np.ndarray], first_b
     return boxes, times
 
 
-def available_trackers(names: Sequence[str], weights: str, nanotrack_dir: str) -> Dict[str, str]:
-    """Name -> '' when the tracker can run, else the reason it cannot."""
+def available_trackers(factories: Dict[str, Callable[[], SequenceTracker]]) -> Dict[str, str]:
+    """Key -> '' when the tracker can be made, else the reason it cannot."""
     out = {}
-    for name in names:
+    for key, factory in factories.items():
         try:
-            make_tracker(name, weights, nanotrack_dir)
-            out[name] = ''
-        except TrackerUnavailable as exc:
-            out[name] = str(exc)
+            factory()
+            out[key] = ''
+        except (TrackerUnavailable, ValueError) as exc:
+            out[key] = str(exc)
     return out
