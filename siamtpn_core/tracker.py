@@ -148,6 +148,12 @@ class Tracker:
         self._status = TrackState.TRACKING
         self._low_frames = 0
 
+    def rescale(self, scale_x: float, scale_y: float) -> None:
+        """Follow a change of image resolution: the current box is scaled, the template stays."""
+        if self._state is not None:
+            x, y, w, h = self._state
+            self._state = (x * scale_x, y * scale_y, w * scale_x, h * scale_y)
+
     def reset(self) -> None:
         """Forget the target."""
         self._state = None

@@ -25,7 +25,9 @@ from siamtpn_core.errors import SiamTPNError
 from . import messages, tracker_parameters as params
 from .frame_buffer import FrameBuffer
 from .cdr_image import parse_compressed, parse_image, RawCompressedImage
-from .image_conversion import compressed_to_rgb, image_to_rgb, ImageConversionError, rgb_to_bgr8_bytes
+from .frame_admission import MIN_FRAME_SIDE, ResolutionGate, SizeVerdict, StampJudge, too_small
+from .image_conversion import (check_pixel_count, compressed_size, compressed_to_rgb, image_to_rgb,
+                               ImageConversionError, rgb_to_bgr8_bytes)
 from .node_runner import run_node
 
 THROTTLE_S = 2.0
@@ -56,6 +58,9 @@ class TrackerNode(Node):
         self._pending = None
         self._init_request: Optional[InitRequest] = None
         self._dropped = 0
+        self._refused = 0  # frames not trackable: malformed, too small or too large, of a stray size
+        self._resolution = ResolutionGate(get('resolution_change_frames'))
+        self._stamps = StampJudge()
         self._target_ids = itertools.count(1)
         self._target_id = ''
         self._frame_size: Optional[tuple] = None
@@ -120,16 +125,29 @@ class TrackerNode(Node):
     def _on_frame(self, raw: bytes) -> None:
         try:
             msg = self._parse(raw)
+            self._check_frame_size(msg)
         except ImageConversionError as exc:
-            self.get_logger().warning(f'frame ignored: {exc}', throttle_duration_sec=THROTTLE_S)
+            self._refuse(f'frame refused: {exc}')
             return
-        transport_ms = self._age_ms(msg)  # stamp -> here: DDS and the executor, before any waiting
+        transport_ms = self._judged_age_ms(msg)  # stamp -> here: DDS and the executor, before any waiting
         self.frames.push(stamp_of(msg), msg)
         with self._lock:
             if self._pending is not None:
                 self._dropped += 1
             self._pending = (msg, transport_ms)
         self._work.trigger()
+
+    def _check_frame_size(self, msg) -> None:
+        height, width = self._frame_hw(msg)
+        check_pixel_count(width, height, self._param('max_image_pixels'))
+        if too_small(height, width):
+            raise ImageConversionError(f'{width}x{height} is too small to track in '
+                                       f'(sides of at least {MIN_FRAME_SIDE} px)')
+
+    def _refuse(self, reason: str) -> None:
+        with self._lock:
+            self._refused += 1
+        self.get_logger().warning(reason, throttle_duration_sec=THROTTLE_S)
 
     # --- target setting (control group) -------------------------------------------------------
     def _on_set_parameters(self, parameters) -> SetParametersResult:
@@ -140,6 +158,8 @@ class TrackerNode(Node):
         for parameter in parameters:
             if parameter.name in ('score_threshold', 'lost_after_frames'):
                 self._update_tracker_config(parameter.name, parameter.value)
+            if parameter.name == 'resolution_change_frames':
+                self._resolution.frames_to_restart = parameter.value
         return SetParametersResult(successful=True, reason='target taken' if any(
             p.name == 'target_box' for p in parameters) else '')
 
@@ -230,7 +250,7 @@ class TrackerNode(Node):
 
     def _track_frame(self, msg) -> None:
         start = time.perf_counter()
-        age_ms = self._age_ms(msg)
+        age_ms = self._judged_age_ms(msg)
         max_age = self._param('max_frame_age_ms')
         if max_age > 0 and age_ms is not None and age_ms > max_age:
             with self._lock:
@@ -240,11 +260,8 @@ class TrackerNode(Node):
             return
         image = self._to_rgb(msg)
         converted = time.perf_counter()
-        if self.tracker.state is not TrackState.IDLE and image.shape[:2] != self._frame_size:
-            self.get_logger().warning(f'resolution changed {self._frame_size} -> {image.shape[:2]}: '
-                                      'tracking stopped, set the target again',
-                                      throttle_duration_sec=THROTTLE_S)
-            self.tracker.reset()
+        if self.tracker.state is not TrackState.IDLE and not self._follow_resolution(image.shape[:2]):
+            return
         if self.tracker.state is TrackState.IDLE:
             self._publish_timing(msg, start, converted, converted, converted, None)
             return
@@ -260,15 +277,35 @@ class TrackerNode(Node):
         done = time.perf_counter()
         self._publish_timing(msg, start, converted, tracked, done, result)
 
+    def _follow_resolution(self, size: tuple) -> bool:
+        """Adapt the track to a frame of another size; False when the frame is to be skipped."""
+        decision = self._resolution.decide(self._frame_size, size)
+        if decision.verdict is SizeVerdict.RESCALE:
+            self.get_logger().info(f'resolution changed {self._frame_size} -> {size} (same aspect ratio): '
+                                   'track rescaled')
+            self.tracker.rescale(*decision.scale)
+            self._frame_size = size
+        elif decision.verdict is SizeVerdict.IGNORE:
+            self._refuse(f'frame of {size[1]}x{size[0]} ignored while tracking at '
+                         f'{self._frame_size[1]}x{self._frame_size[0]} (a stray frame?)')
+            return False
+        elif decision.verdict is SizeVerdict.RESTART:
+            self.get_logger().warning(
+                f'resolution changed {self._frame_size} -> {size} for {self._resolution.frames_to_restart} '
+                'frames in a row: tracking stopped, set the target again')
+            self.tracker.reset()
+            self._target_id = ''
+        return True
+
     def _publish_timing(self, msg, start, converted, tracked, done, result) -> None:
-        latency = self._age_ms(msg)
+        latency = self._judged_age_ms(msg)
         with self._lock:
-            dropped = self._dropped
+            dropped, refused = self._dropped, self._refused
         values = {'preprocess_ms': (converted - start) * 1e3, 'inference_ms': (tracked - converted) * 1e3,
                   'postprocess_ms': (done - tracked) * 1e3, 'total_ms': (done - start) * 1e3,
                   'latency_ms': latency if latency is not None else float('nan'),
                   'transport_ms': self._transport_ms if self._transport_ms is not None else float('nan'),
-                  'dropped_frames': dropped,
+                  'dropped_frames': dropped, 'refused_frames': refused,
                   'state': (result.state if result else TrackState.IDLE).value,
                   'score': float(result.score) if result else 0.0,
                   'target_id': self._target_id, 'backend': self.tracker.backend.name,
@@ -286,6 +323,17 @@ class TrackerNode(Node):
         self.debug_pub.publish(Image(header=header, height=height, width=width, encoding='bgr8',
                                      step=width * 3, data=rgb_to_bgr8_bytes(canvas)))
 
+    def _judged_age_ms(self, msg) -> Optional[float]:
+        """Return the frame's age on this node's clock (None: no stamp, or another clock's)."""
+        age_ms = self._age_ms(msg)
+        if self._stamps.first_foreign(age_ms):
+            self.get_logger().warning(
+                f'frame stamps are {age_ms / 1000:.0f} s off this node\'s clock: they come from another '
+                'clock (a camera driver stamping with its own, or a replay). Frame ages are no longer '
+                'judged for such frames; for a replay publishing /clock run with use_sim_time:=true, or set '
+                'max_frame_age_ms:=0.0 to turn age checks off.')
+        return self._stamps.plausible(age_ms)
+
     def _age_ms(self, msg) -> Optional[float]:
         stamp = msg.header.stamp
         if stamp.sec == 0 and stamp.nanosec == 0:
@@ -293,15 +341,17 @@ class TrackerNode(Node):
         now = self.get_clock().now().nanoseconds
         return (now - (stamp.sec * 1_000_000_000 + stamp.nanosec)) / 1e6
 
-    @staticmethod
-    def _to_rgb(msg) -> np.ndarray:
+    def _to_rgb(self, msg) -> np.ndarray:
+        limit = self._param('max_image_pixels')
         if isinstance(msg, RawCompressedImage):
-            return compressed_to_rgb(msg.format, msg.data)
-        return image_to_rgb(msg.height, msg.width, msg.encoding, msg.step, msg.data, msg.is_bigendian)
+            return compressed_to_rgb(msg.format, msg.data, limit)
+        return image_to_rgb(msg.height, msg.width, msg.encoding, msg.step, msg.data, msg.is_bigendian,
+                            limit)
 
     def _frame_hw(self, msg) -> tuple:
         if isinstance(msg, RawCompressedImage):
-            return self._to_rgb(msg).shape[:2]
+            width, height = compressed_size(msg.data)
+            return height, width
         if msg.height == 0 or msg.width == 0:
             raise ImageConversionError('frame has zero size')
         return msg.height, msg.width

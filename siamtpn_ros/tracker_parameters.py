@@ -21,6 +21,10 @@ DEFAULTS: Dict[str, Tuple[Any, str]] = {
     'lost_after_frames': (5, 'weak frames in a row before the state turns LOST'),
     'crop': ('official', 'official (exact crop) or warp (one affine warp, faster, within a grey level)'),
     'max_frame_age_ms': (500.0, 'frames older than this (now - stamp) are dropped; 0 disables'),
+    'max_image_pixels': (4096 * 4096, 'frames of more pixels are refused (compressed ones before decoding); '
+                                      '0: no limit'),
+    'resolution_change_frames': (5, 'frames in a row of a new resolution (other aspect ratio) before the '
+                                    'track stops; fewer are ignored as strays'),
     'compressed': (False, 'subscribe to image/compressed instead of image'),
     'image_reliability': ('best_effort', 'image QoS reliability: best_effort or reliable'),
     'publish_debug_image': (False, 'publish ~/debug_image with the box drawn'),
@@ -40,6 +44,8 @@ _CHECKS: Dict[str, Tuple[Callable[[Any], bool], str]] = {
     'score_threshold': (lambda v: 0 <= v <= 1, 'must be in [0, 1]'),
     'lost_after_frames': (lambda v: v >= 1, 'must be >= 1'),
     'max_frame_age_ms': (lambda v: v >= 0, 'must be >= 0'),
+    'max_image_pixels': (lambda v: v >= 0, 'must be >= 0'),
+    'resolution_change_frames': (lambda v: v >= 1, 'must be >= 1'),
     'image_reliability': (lambda v: v in ('best_effort', 'reliable'), "must be 'best_effort' or 'reliable'"),
     'crop': (lambda v: v in ('official', 'warp'), "must be 'official' or 'warp'"),
 }

@@ -8,15 +8,32 @@ from conftest import EXECUTABLES
 from siamtpn_ros.client_node import ClientNode
 
 
-def start_node(name: str, env: dict, parameters: Dict[str, object], remaps: Optional[List[str]] = None
-               ) -> subprocess.Popen:
-    """Start an installed executable of the package, as `ros2 run` would, in its own process."""
+def start_node(name: str, env: dict, parameters: Dict[str, object], remaps: Optional[List[str]] = None,
+               log_path: Optional[str] = None) -> subprocess.Popen:
+    """Start an installed executable of the package, as `ros2 run` would, in its own process.
+
+    Output goes to a pipe, or to `log_path` for nodes that may print more than a pipe holds before
+    the test reads it (a full pipe would block the node).
+    """
     args = [str(EXECUTABLES / name), '--ros-args']
     for key, value in parameters.items():
         args += ['-p', f'{key}:={value}']
     for remap in remaps or []:
         args += ['-r', remap]
-    return subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    if log_path is None:
+        return subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    with open(log_path, 'w') as log:
+        process = subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
+    process.log_path = log_path
+    return process
+
+
+def _output(process: subprocess.Popen, text: Optional[str]) -> str:
+    log_path = getattr(process, 'log_path', None)
+    if log_path is None:
+        return text or ''
+    with open(log_path, errors='replace') as log:
+        return log.read()
 
 
 def stop_node(process: subprocess.Popen) -> str:
@@ -29,8 +46,8 @@ def stop_node(process: subprocess.Popen) -> str:
     except subprocess.TimeoutExpired:
         process.kill()
         output, _ = process.communicate()
-        raise AssertionError(f'node did not exit on SIGINT:\n{output}')
-    return output
+        raise AssertionError(f'node did not exit on SIGINT:\n{_output(process, output)}')
+    return _output(process, output)
 
 
 class Client(ClientNode):

@@ -1,9 +1,14 @@
 """Image message fields to RGB without cv_bridge: every encoding, padding, byte order, bad input."""
+import struct
+import time
+import zlib
+
 import cv2
 import numpy as np
 import pytest
 
-from siamtpn_ros.image_conversion import compressed_to_rgb, image_to_rgb, ImageConversionError
+from siamtpn_ros.image_conversion import (compressed_size, compressed_to_rgb, image_to_rgb,
+                                          ImageConversionError, PNG_SIGNATURE)
 from tracker_harness import encode
 
 RGB = np.random.default_rng(4).integers(0, 256, (24, 32, 3), dtype=np.uint8)
@@ -61,8 +66,62 @@ def test_odd_width_yuv_is_refused() -> None:
 def test_compressed_png_and_garbage() -> None:
     ok, png = cv2.imencode('.png', cv2.cvtColor(RGB, cv2.COLOR_RGB2BGR))
     np.testing.assert_array_equal(compressed_to_rgb('png', png.tobytes()), RGB)
-    with pytest.raises(ImageConversionError, match='cannot decode'):
+    with pytest.raises(ImageConversionError, match='neither JPEG nor PNG'):
         compressed_to_rgb('jpeg', b'not an image')
+
+
+def _png_declaring(width: int, height: int) -> bytes:
+    """A small, valid PNG whose header declares width x height (a decompression bomb when large)."""
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return struct.pack('>I', len(body)) + kind + body + struct.pack('>I', zlib.crc32(kind + body))
+    rows = zlib.compress(b'\0' * (width * 3 + 1) * 64, 9)  # 64 rows of zeros
+    header = struct.pack('>IIBBBBB', width, height, 8, 2, 0, 0, 0)
+    return PNG_SIGNATURE + chunk(b'IHDR', header) + chunk(b'IDAT', rows) + chunk(b'IEND', b'')
+
+
+def _jpeg(**flags) -> bytes:
+    params = [cv2.IMWRITE_JPEG_PROGRESSIVE, 1] if flags.get('progressive') else []
+    return cv2.imencode('.jpg', cv2.cvtColor(RGB, cv2.COLOR_RGB2BGR), params)[1].tobytes()
+
+
+@pytest.mark.parametrize('data', [_jpeg(), _jpeg(progressive=True), cv2.imencode('.png', RGB)[1].tobytes()],
+                         ids=['jpeg', 'progressive', 'png'])
+def test_compressed_size_is_read_from_the_header(data) -> None:
+    assert compressed_size(data) == (32, 24)
+    assert compressed_to_rgb('x', data).shape == (24, 32, 3)
+
+
+def test_decompression_bomb_is_refused_before_decoding() -> None:
+    bomb = _png_declaring(20000, 20000)
+    assert len(bomb) < 200_000 and compressed_size(bomb) == (20000, 20000)
+    start = time.perf_counter()
+    with pytest.raises(ImageConversionError, match='above max_image_pixels'):
+        compressed_to_rgb('png', bomb, max_pixels=4096 * 4096)
+    assert time.perf_counter() - start < 0.05  # the 1.2 GB decode would take seconds
+    jpeg = bytearray(_jpeg())
+    sof = next(i for i in range(2, len(jpeg) - 1) if jpeg[i] == 0xFF and jpeg[i + 1] == 0xC0)
+    jpeg[sof + 5:sof + 9] = struct.pack('>HH', 60000, 60000)
+    with pytest.raises(ImageConversionError, match='60000x60000'):
+        compressed_to_rgb('jpeg', bytes(jpeg), max_pixels=4096 * 4096)
+
+
+@pytest.mark.parametrize('cut', ['empty', 'half', 'header_only', 'random', 'zeros'])
+@pytest.mark.parametrize('kind', ['jpeg', 'png'])
+def test_truncated_random_and_empty_payloads_are_refused(kind, cut) -> None:
+    data = _jpeg() if kind == 'jpeg' else cv2.imencode('.png', RGB)[1].tobytes()
+    bad = {'empty': b'', 'half': data[:len(data) // 2], 'header_only': data[:30],
+           'random': bytes(np.random.default_rng(3).integers(0, 256, len(data), dtype=np.uint8)),
+           'zeros': bytes(len(data))}[cut]
+    with pytest.raises(ImageConversionError):
+        compressed_to_rgb(kind, bad)
+
+
+def test_raw_frames_above_the_pixel_limit_are_refused() -> None:
+    msg = encode(RGB, 'rgb8')
+    with pytest.raises(ImageConversionError, match='above max_image_pixels'):
+        image_to_rgb(msg.height, msg.width, 'rgb8', msg.step, msg.data, max_pixels=32 * 23)
+    allowed = image_to_rgb(msg.height, msg.width, 'rgb8', msg.step, msg.data, max_pixels=32 * 24)
+    assert allowed.shape == RGB.shape
 
 
 def test_cdr_reader_matches_rclpy_and_refuses_truncated_bytes() -> None:

@@ -33,7 +33,8 @@ def test_raw_encodings_give_core_boxes_bit_identical(ros_env, project_checkpoint
         expected = core.track(rgb)
         assert node.last_box() == expected_centre_size(expected.box_xywh)
         assert node.detections[-1].results[0].hypothesis.score == pytest.approx(expected.score, abs=1e-12)
-        assert node.detections[-1].header.stamp.sec == node.stamp
+        stamp = node.detections[-1].header.stamp
+        assert (stamp.sec, stamp.nanosec) == node.stamp
         assert timing['state'] == 'TRACKING' and float(timing['total_ms']) > 0
         # the frame's age on arrival, then its age when its timing went out
         assert 0 <= float(timing['transport_ms']) <= float(timing['latency_ms'])
@@ -103,11 +104,12 @@ def test_malformed_frames_are_survived_and_tracking_goes_on(shared_node, project
     core = Tracker.from_checkpoint(str(project_checkpoint), score_threshold=0.0)
     core.init(FRAMES[0], BOXES[0])
     assert node.last_box() == expected_centre_size(core.track(FRAMES[1]).box_xywh)
-    node.publish(small, wait_timing=False)  # resolution change: tracking stops, node stays up
-    assert node.process.poll() is None
-    assert node.publish(encode(cv2.resize(FRAMES[2], (160, 120)), 'rgb8'))['state'] == 'IDLE'
-    assert node.set_target([10, 10, 30, 30])[0]
-    node.publish(encode(cv2.resize(FRAMES[2], (160, 120)), 'rgb8'))
+    # The camera halves its resolution (same aspect ratio): the track is rescaled and goes on.
+    count = len(node.detections)
+    assert node.publish(small)['state'] == 'TRACKING'
+    assert len(node.detections) == count + 1
+    core.rescale(0.5, 0.5)
+    assert node.last_box() == expected_centre_size(core.track(cv2.resize(FRAMES[1], (160, 120))).box_xywh)
 
 
 def test_init_topic_with_older_stamp_initialises_on_that_frame(shared_node, project_checkpoint):
@@ -118,7 +120,7 @@ def test_init_topic_with_older_stamp_initialises_on_that_frame(shared_node, proj
         node.publish(encode(frame, 'rgb8'))
         stamps.append(node.stamp)
     init = Detection2D()
-    init.header.stamp.sec = stamps[1]
+    init.header.stamp.sec, init.header.stamp.nanosec = stamps[1]
     x, y, w, h = BOXES[1]
     init.bbox.center.position.x, init.bbox.center.position.y = x + w / 2, y + h / 2
     init.bbox.size_x, init.bbox.size_y = w, h

@@ -65,13 +65,14 @@ def test_fast_stream_keeps_up_with_newest_frame(ros_env, project_checkpoint):
         frames, boxes = moving_square_sequence(60)
         node.publish(encode(frames[0], 'rgb8'))
         assert node.set_target(list(boxes[0]))[0]
+        sent = 0
         for frame in frames[1:]:  # ~200 Hz, far faster than the tracker
-            node.stamp += 1
+            sent += 1
             msg = encode(frame, 'rgb8')
-            msg.header.stamp.sec = node.stamp
+            msg.header.stamp.sec = sent
             node.image_pub.publish(msg)
             node.client.spin_for(0.005)
-        last = node.stamp
+        last = sent
         newest = node.client.spin_until(
             lambda: node.timings and node.timings[-1].header.stamp.sec == last, 10)
         assert newest, 'the newest frame was never processed'

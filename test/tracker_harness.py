@@ -1,4 +1,8 @@
 """A tracker_node under test, fed one frame at a time over DDS, and image message builders."""
+import os
+import tempfile
+import time
+
 import cv2
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -62,7 +66,10 @@ class TrackerUnderTest:
         """`weights` None starts the node without the parameter (on the default model)."""
         params = {'image_reliability': 'reliable', 'score_threshold': 0.0, 'max_frame_age_ms': 0.0,
                   **({} if weights is None else {'weights': str(weights)}), **parameters}
-        self.process = start_node('tracker_node', env, params, remaps=['image:=/test/image'])
+        log = tempfile.NamedTemporaryFile(prefix='tracker_node_', suffix='.log', delete=False)
+        log.close()
+        self.process = start_node('tracker_node', env, params, remaps=['image:=/test/image'],
+                                  log_path=log.name)
         self.client = Client('tracker_test_client')
         node = self.client.node
         self.detections, self.timings = [], []
@@ -71,7 +78,7 @@ class TrackerUnderTest:
         self.image_pub = node.create_publisher(Image, '/test/image', RELIABLE)
         self.compressed_pub = node.create_publisher(CompressedImage, '/test/image/compressed', RELIABLE)
         self.init_pub = node.create_publisher(Detection2D, '/tracker_node/init', RELIABLE)
-        self.stamp = 0
+        self.stamp = (0, 0)  # (sec, nanosec) of the last frame published, on the wall clock
         ready = self.client.spin_until(lambda: self.image_pub.get_subscription_count() > 0
                                        or self.compressed_pub.get_subscription_count() > 0, 60)
         assert ready, f'tracker_node did not subscribe:\n{self.close()}'
@@ -79,7 +86,7 @@ class TrackerUnderTest:
 
     def _warm_up(self) -> None:
         """Publish blank frames until one is answered, so discovery is complete both ways."""
-        blank = np.zeros((8, 8, 3), np.uint8)
+        blank = np.zeros((64, 64, 3), np.uint8)
         msg = encode(blank, 'rgb8')
         if self.compressed_pub.get_subscription_count() > 0:
             msg = CompressedImage(format='png', data=cv2.imencode('.png', blank)[1].tobytes())
@@ -93,9 +100,9 @@ class TrackerUnderTest:
         self.timings.clear()
 
     def publish(self, msg, wait_timing: bool = True) -> dict:
-        """Publish one frame with a fresh stamp; wait for its timing message when tracking."""
-        self.stamp += 1
-        msg.header.stamp.sec, msg.header.frame_id = self.stamp, 'camera'
+        """Publish one frame stamped now; wait for its timing message when tracking."""
+        self.stamp = divmod(time.time_ns(), 1_000_000_000)
+        (msg.header.stamp.sec, msg.header.stamp.nanosec), msg.header.frame_id = self.stamp, 'camera'
         count = len(self.timings)
         (self.compressed_pub if isinstance(msg, CompressedImage) else self.image_pub).publish(msg)
         if wait_timing:
@@ -115,7 +122,10 @@ class TrackerUnderTest:
 
     def close(self) -> str:
         self.client.close()
-        return stop_node(self.process)
+        try:
+            return stop_node(self.process)
+        finally:
+            os.unlink(self.process.log_path)
 
 
 def expected_centre_size(box) -> tuple:

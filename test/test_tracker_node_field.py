@@ -1,0 +1,214 @@
+"""tracker_node against what the field sends: stray frame sizes, foreign clocks, hostile payloads, fuzz."""
+import time
+
+import cv2
+import numpy as np
+import pytest
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import CompressedImage, Image
+
+from ros_harness import moving_square_sequence
+from siamtpn_core import Tracker
+from tracker_harness import encode, expected_centre_size, TrackerUnderTest
+
+FRAMES, BOXES = moving_square_sequence(6)
+FUZZ_MESSAGES = 10_000
+
+
+def _rss_mib(pid: int) -> float:
+    with open(f'/proc/{pid}/status') as handle:
+        line = next(line for line in handle if line.startswith('VmRSS:'))
+    return int(line.split()[1]) / 1024
+
+
+def _core_box(weights, init_frame, init_box, frame) -> tuple:
+    core = Tracker.from_checkpoint(str(weights), score_threshold=0.0)
+    core.init(init_frame, init_box)
+    return expected_centre_size(core.track(frame).box_xywh)
+
+
+def _publish_at(node: TrackerUnderTest, msg, stamp_ns: int) -> dict:
+    """Publish with a given stamp (not the harness's counter) and return the frame's timing, if any."""
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+    count = len(node.timings)
+    node.image_pub.publish(msg)
+    if node.client.spin_until(lambda: len(node.timings) > count, 3):
+        return {kv.key: kv.value for kv in node.timings[-1].status[0].values}
+    return {}
+
+
+def test_stray_frames_are_refused_and_only_a_persistent_new_shape_ends_the_track(ros_env, project_checkpoint):
+    node = TrackerUnderTest(ros_env, project_checkpoint, resolution_change_frames=3)
+    try:
+        node.publish(encode(FRAMES[0], 'bgr8'))
+        assert node.set_target(list(BOXES[0]))[0]
+        thumbnail = np.full((3, 3, 3), 200, np.uint8)
+        other_shape = cv2.resize(FRAMES[1], (300, 100))
+        for stray in (thumbnail, other_shape, other_shape):
+            node.publish(encode(stray, 'bgr8'), wait_timing=False)
+        timing = node.publish(encode(FRAMES[1], 'bgr8'))
+        assert timing['state'] == 'TRACKING' and int(timing['refused_frames']) == 3
+        assert node.last_box() == _core_box(project_checkpoint, FRAMES[0], BOXES[0], FRAMES[1])
+        for _ in range(2):
+            node.publish(encode(other_shape, 'bgr8'), wait_timing=False)
+        assert node.publish(encode(other_shape, 'bgr8'))['state'] == 'IDLE'  # the third in a row
+    finally:
+        output = node.close()
+    assert 'too small to track' in output and 'a stray frame?' in output
+    assert 'for 3 frames in a row: tracking stopped' in output
+
+
+def test_stamps_of_another_clock_are_tracked_and_stale_ones_on_ours_dropped(ros_env, project_checkpoint):
+    node = TrackerUnderTest(ros_env, project_checkpoint, max_frame_age_ms=500.0)
+    try:
+        node.publish(encode(FRAMES[0], 'rgb8'))
+        assert node.set_target(list(BOXES[0]))[0]
+        count = len(node.detections)
+        for second, frame in enumerate(FRAMES[1:3], start=1):  # stamped 1, 2 s: 1970, another clock
+            assert _publish_at(node, encode(frame, 'rgb8'), second * 1_000_000_000)['state'] == 'TRACKING'
+        assert len(node.detections) == count + 2
+        assert _publish_at(node, encode(FRAMES[3], 'rgb8'), time.time_ns() - 2_000_000_000) == {}
+        fresh = _publish_at(node, encode(FRAMES[4], 'rgb8'), time.time_ns())
+        assert fresh['state'] == 'TRACKING' and int(fresh['dropped_frames']) == 1
+        assert 0.0 <= float(fresh['latency_ms']) < 500.0
+    finally:
+        output = node.close()
+    assert output.count('come from another clock') == 1 and 'use_sim_time' in output
+
+
+def test_use_sim_time_judges_frame_ages_on_the_clock_topic(ros_env, project_checkpoint):
+    from rosgraph_msgs.msg import Clock
+    node = TrackerUnderTest(ros_env, project_checkpoint, max_frame_age_ms=500.0, use_sim_time=True)
+    clock_pub = node.client.node.create_publisher(Clock, '/clock', 10)
+    sim_ns = 5_000 * 1_000_000_000
+
+    def tick() -> None:
+        clock = Clock()
+        clock.clock.sec, clock.clock.nanosec = divmod(sim_ns, 1_000_000_000)
+        clock_pub.publish(clock)
+        node.client.spin_for(0.05)
+
+    try:
+        for _ in range(20):
+            tick()
+        node.publish(encode(FRAMES[0], 'rgb8'))
+        assert node.set_target(list(BOXES[0]))[0]
+        tick()
+        recent = _publish_at(node, encode(FRAMES[1], 'rgb8'), sim_ns - 100_000_000)
+        assert recent['state'] == 'TRACKING'
+        assert 100.0 <= float(recent['latency_ms']) < 500.0  # on the simulated clock, not the wall clock
+        assert _publish_at(node, encode(FRAMES[2], 'rgb8'), sim_ns - 2_000_000_000) == {}
+    finally:
+        output = node.close()
+    assert 'dropping a frame' in output
+
+
+def _png(rgb: np.ndarray) -> bytes:
+    return cv2.imencode('.png', cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))[1].tobytes()
+
+
+def _jpeg(rgb: np.ndarray) -> bytes:
+    return cv2.imencode('.jpg', cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))[1].tobytes()
+
+
+def _huge_png() -> bytes:
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return struct.pack('>I', len(body)) + kind + body + struct.pack('>I', zlib.crc32(kind + body))
+    header = struct.pack('>IIBBBBB', 20000, 20000, 8, 2, 0, 0, 0)
+    rows = zlib.compress(b'\0' * (20000 * 3 + 1) * 32, 9)
+    return b'\x89PNG\r\n\x1a\n' + chunk(b'IHDR', header) + chunk(b'IDAT', rows) + chunk(b'IEND', b'')
+
+
+def test_hostile_compressed_payloads_are_refused_without_decoding(ros_env, project_checkpoint):
+    node = TrackerUnderTest(ros_env, project_checkpoint, compressed=True)
+    try:
+        before = _rss_mib(node.process.pid)
+        good = _jpeg(FRAMES[0])
+        hostile = [_huge_png(), b'', good[:len(good) // 2], bytes(np.random.default_rng(1).integers(
+            0, 256, 4000, dtype=np.uint8)), _png(FRAMES[0])[:-12]]
+        for data in hostile * 3:
+            node.publish(CompressedImage(format='jpeg', data=data), wait_timing=False)
+        assert node.process.poll() is None
+        assert _rss_mib(node.process.pid) - before < 100  # the bomb alone would take 1.2 GB
+        decoded = [cv2.cvtColor(cv2.imdecode(np.frombuffer(_jpeg(f), np.uint8), cv2.IMREAD_COLOR),
+                                cv2.COLOR_BGR2RGB) for f in FRAMES[:2]]
+        node.publish(CompressedImage(format='jpeg', data=_jpeg(FRAMES[0])))
+        assert node.set_target(list(BOXES[0]))[0]
+        timing = node.publish(CompressedImage(format='jpeg', data=_jpeg(FRAMES[1])))
+        assert int(timing['refused_frames']) == len(hostile) * 3
+        assert node.last_box() == _core_box(project_checkpoint, decoded[0], BOXES[0], decoded[1])
+    finally:
+        output = node.close()
+    assert 'above max_image_pixels' in output
+
+
+def _fuzzed(rng: np.random.Generator, valid: list) -> bytes:
+    """One generated message: random fields, flipped bits or a cut in a valid one, absurd sizes."""
+    kind = rng.integers(4)
+    if kind == 0:  # random field values
+        return serialize_message(Image(
+            height=int(rng.integers(0, 2 ** 32)) if rng.random() < 0.3 else int(rng.integers(0, 200)),
+            width=int(rng.integers(0, 2 ** 32)) if rng.random() < 0.3 else int(rng.integers(0, 200)),
+            encoding=str(rng.choice(['rgb8', 'bgr8', 'mono8', 'yuv422', '32FC1', 'bayer_rggb8', '', 'x9'])),
+            step=int(rng.integers(0, 2 ** 32)) if rng.random() < 0.3 else int(rng.integers(0, 800)),
+            data=bytes(rng.integers(0, 256, int(rng.integers(0, 5000)), dtype=np.uint8))))
+    base = bytearray(valid[int(rng.integers(len(valid)))])
+    if kind == 1:  # flipped bits, mostly in the header and sizes
+        for _ in range(int(rng.integers(1, 9))):
+            span = min(len(base), 96) if rng.random() < 0.7 else len(base)
+            where = int(rng.integers(span))
+            base[where] ^= 1 << int(rng.integers(8))
+        return bytes(base)
+    if kind == 2:  # cut short
+        return bytes(base[:int(rng.integers(0, len(base)))])
+    return bytes(rng.integers(0, 256, int(rng.integers(0, 3000)), dtype=np.uint8))  # not CDR at all
+
+
+def _compressed_valid() -> list:
+    small = cv2.resize(FRAMES[0], (160, 120))
+    return [serialize_message(CompressedImage(format=f, data=d))
+            for f, d in (('jpeg', _jpeg(small)), ('png', _png(small)), ('png', _huge_png()))]
+
+
+@pytest.mark.parametrize('compressed', [False, True], ids=['image', 'compressed'])
+def test_fuzzed_messages_leave_the_node_up_and_tracking_exact(ros_env, project_checkpoint, compressed):
+    node = TrackerUnderTest(ros_env, project_checkpoint, compressed=compressed)
+    publisher = node.compressed_pub if compressed else node.image_pub
+    valid = _compressed_valid() if compressed else \
+        [serialize_message(encode(cv2.resize(FRAMES[0], (160, 120)), e)) for e in ('bgr8', 'mono8', 'yuv422')]
+    rng = np.random.default_rng(17)
+    try:
+        node.publish(encode(FRAMES[0], 'bgr8') if not compressed else
+                     CompressedImage(format='jpeg', data=_jpeg(FRAMES[0])))
+        assert node.set_target(list(BOXES[0]))[0]  # a track under way while the fuzz arrives
+        rss = []
+        for index in range(FUZZ_MESSAGES):
+            publisher.publish(_fuzzed(rng, valid))
+            time.sleep(0.001)  # paced, so that the depth-1 queue hands most messages to the node
+            if index % 50 == 49:
+                node.client.spin_for(0.002)
+            if index in (FUZZ_MESSAGES // 5, FUZZ_MESSAGES - 1):
+                node.client.spin_for(1.0)
+                assert node.process.poll() is None, 'the node died'
+                rss.append(_rss_mib(node.process.pid))
+        assert rss[1] - rss[0] < 30, f'RSS grew {rss[0]:.0f} -> {rss[1]:.0f} MiB during the fuzz'
+        frames = FRAMES[2:4]
+        if compressed:
+            frames = [cv2.cvtColor(cv2.imdecode(np.frombuffer(_jpeg(f), np.uint8), cv2.IMREAD_COLOR),
+                                   cv2.COLOR_BGR2RGB) for f in frames]
+        message = (lambda f: CompressedImage(format='jpeg', data=_jpeg(f))) if compressed else \
+            (lambda f: encode(f, 'rgb8'))
+        node.publish(message(FRAMES[2]))
+        assert node.set_target(list(BOXES[2]))[0]
+        timing = node.publish(message(FRAMES[3]))
+        assert timing['state'] == 'TRACKING'
+        assert node.last_box() == _core_box(project_checkpoint, frames[0], BOXES[2], frames[1])
+        # Most generated messages reached the node's parser and were refused there (the rest were
+        # replaced in the depth-1 queue before they were taken, or were frames it could track).
+        assert int(timing['refused_frames']) > FUZZ_MESSAGES // 4, timing
+    finally:
+        output = node.close()
+    assert node.process.returncode == 0, output[-2000:]
