@@ -13,7 +13,9 @@ tracker_node:
     score_threshold: 0.3      # below: no detection published for that frame
     lost_after_frames: 5      # weak frames in a row before the state turns LOST
     crop: official            # or warp: one affine warp (faster; within a grey level of the official crop)
-    max_frame_age_ms: 500.0   # drop frames older than this; 0 disables (bag replay with old stamps)
+    max_frame_age_ms: 500.0   # drop frames older than this; 0 disables (stamps of another clock are never judged)
+    max_image_pixels: 16777216  # larger frames are refused (compressed ones before decoding); 0: no limit
+    resolution_change_frames: 5  # frames in a row of another shape before the track stops (strays are ignored)
     compressed: false         # subscribe to image/compressed (jpeg, png) instead of image
     image_reliability: best_effort
     publish_debug_image: false
