@@ -1,15 +1,57 @@
-"""The start-up and shutdown every node executable shares."""
+"""The start-up and shutdown every node executable shares.
+
+rclpy's own SIGTERM handling races: its signal thread wakes the executor before it shuts the context
+down, so a spin that wakes in between sees a live context, waits again with no timeout, and nothing
+ever wakes it (the node ignores SIGTERM until a message happens to arrive). Nodes therefore take
+SIGINT and SIGTERM themselves: the signal sets an event, the executor spins in short steps that
+check it, and shutdown runs with a deadline.
+"""
+import os
+import signal
+import sys
+import threading
 from typing import Callable, List
 
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+SPIN_STEP_S = 0.1          # the longest a signal waits to be noticed
+SHUTDOWN_DEADLINE_S = 1.5  # callbacks still running after this are abandoned, with exit code 0
+
+
+class StopSignal:
+    """SIGINT/SIGTERM set an event; a second signal ends the process at once."""
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, self._handle)
+
+    def _handle(self, signum: int, _frame) -> None:
+        if self.event.is_set():
+            os._exit(128 + signum)
+        self.event.set()
+
+
+def _exit_after_deadline(name: str) -> threading.Timer:
+    def give_up() -> None:
+        print(f'[{name}] shutdown took over {SHUTDOWN_DEADLINE_S} s: exiting without waiting for it',
+              file=sys.stderr, flush=True)
+        sys.stdout.flush()
+        os._exit(0)
+    timer = threading.Timer(SHUTDOWN_DEADLINE_S, give_up)
+    timer.daemon = True
+    timer.start()
+    return timer
 
 
 def run_node(name: str, argv: List[str], make_node: Callable[[], Node],
              make_executor: Callable[[], Executor] = SingleThreadedExecutor) -> int:
-    """Init rclpy, build the node (a ValueError is fatal: exit code 1), spin until Ctrl-C, shut down."""
-    rclpy.init(args=argv)
+    """Init rclpy, build the node (a ValueError is fatal: exit code 1), spin until a signal, shut down."""
+    stop = StopSignal()
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = make_node()
     except ValueError as exc:
@@ -19,11 +61,13 @@ def run_node(name: str, argv: List[str], make_node: Callable[[], Node],
     executor = make_executor()
     executor.add_node(node)
     try:
-        executor.spin()
+        while not stop.event.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_STEP_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        executor.shutdown()
+        _exit_after_deadline(name)
+        executor.shutdown(timeout_sec=SHUTDOWN_DEADLINE_S)
         node.destroy_node()
         rclpy.try_shutdown()
     return 0

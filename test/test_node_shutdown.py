@@ -1,0 +1,97 @@
+"""tracker_node ends within 2 s of SIGTERM or SIGINT, exit code 0, in whatever state it is in.
+
+rclpy's own handling let a SIGTERM be lost about half the time after a run of tracked frames (see
+siamtpn_ros.node_runner); the failure was intermittent, so every state is tried several times.
+"""
+import signal
+import time
+
+import pytest
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+
+from ros_harness import moving_square_sequence
+from tracker_harness import encode, TrackerUnderTest
+
+EXIT_WITHIN_S = 2.0
+REPEATS = 3
+FRAMES, BOXES = moving_square_sequence(31, height=360, width=640)
+
+
+def _tracking(node: TrackerUnderTest) -> None:
+    node.publish(encode(FRAMES[0], 'bgr8'))
+    assert node.set_target(list(BOXES[0]))[0]
+    for frame in FRAMES[1:]:
+        node.publish(encode(frame, 'bgr8'))
+    node.client.spin_for(0.5)  # then idle, as in the sessions that hung
+
+
+def _idle(node: TrackerUnderTest) -> None:
+    node.client.spin_for(0.2)
+
+
+def _dropping_stale(node: TrackerUnderTest) -> None:
+    _tracking_briefly(node)
+    for frame in FRAMES[3:10]:
+        msg = encode(frame, 'bgr8')
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(time.time_ns() - 2_000_000_000, 10 ** 9)
+        node.image_pub.publish(msg)
+        node.client.spin_for(0.05)
+
+
+def _after_malformed(node: TrackerUnderTest) -> None:
+    _tracking_briefly(node)
+    bad = encode(FRAMES[3], 'bgr8')
+    bad.data = bytes(bad.data)[:500]
+    for _ in range(10):
+        node.publish(bad, wait_timing=False)
+
+
+def _request_pending(node: TrackerUnderTest) -> None:
+    node.publish(encode(FRAMES[0], 'bgr8'))
+    client = node.client.node.create_client(SetParameters, '/tracker_node/set_parameters')
+    assert client.wait_for_service(timeout_sec=10)
+    value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=list(BOXES[0]))
+    client.call_async(SetParameters.Request(parameters=[Parameter(name='target_box', value=value)]))
+    node.client.spin_for(0.001)  # sent; the answer is not awaited
+
+
+def _mid_frame(node: TrackerUnderTest) -> None:
+    _tracking_briefly(node)
+    node.image_pub.publish(encode(FRAMES[5], 'bgr8'))
+    time.sleep(0.02)  # the network takes ~70 ms on this frame size
+
+
+def _tracking_briefly(node: TrackerUnderTest) -> None:
+    node.publish(encode(FRAMES[0], 'bgr8'))
+    assert node.set_target(list(BOXES[0]))[0]
+    for frame in FRAMES[1:3]:
+        node.publish(encode(frame, 'bgr8'))
+
+
+STATES = {'idle': _idle, 'tracking': _tracking, 'dropping_stale': _dropping_stale,
+          'after_malformed': _after_malformed, 'request_pending': _request_pending, 'mid_frame': _mid_frame}
+
+
+@pytest.mark.parametrize('repeat', range(REPEATS))
+@pytest.mark.parametrize('state', sorted(STATES))
+@pytest.mark.parametrize('signum', [signal.SIGTERM, signal.SIGINT], ids=['SIGTERM', 'SIGINT'])
+def test_node_exits_promptly_with_code_zero(ros_env, project_checkpoint, signum, state, repeat):
+    if signum == signal.SIGINT and state not in ('tracking', 'mid_frame'):
+        pytest.skip('SIGINT is tried in the states SIGTERM used to hang in and mid-frame')
+    node = TrackerUnderTest(ros_env, project_checkpoint, max_frame_age_ms=500.0)
+    try:
+        STATES[state](node)
+        assert node.process.poll() is None
+        sent = time.monotonic()
+        node.process.send_signal(signum)
+        try:
+            code = node.process.wait(timeout=10)
+        except Exception:
+            node.process.kill()
+            raise AssertionError(f'tracker_node still running 10 s after {signum.name} in state {state}')
+        elapsed = time.monotonic() - sent
+    finally:
+        output = node.close()
+    assert code == 0, output[-2000:]
+    assert elapsed < EXIT_WITHIN_S, f'{elapsed:.2f} s to exit after {signum.name} in state {state}'
