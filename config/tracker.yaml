@@ -2,8 +2,9 @@
 tracker_node:
   ros__parameters:
     weights: ""               # checkpoint: official .pth.tar, bare state_dict or siamtpn_ros; "": the default model
-    backend: torch            # torch (fp32 reference), onnxruntime, openvino, amx (fastest, bf16)
-    precision: fp32           # fp32, or bf16 with openvino and amx
+    backend: auto             # auto: the fastest that runs here (amx > openvino bf16 > openvino fp32 > torch);
+                              # or torch (fp32 reference, official equivalence), onnxruntime, openvino, amx
+    precision: auto           # auto (the backend's fastest), fp32, or bf16 with openvino and amx
     threads: 1
     search_size: 0            # 0: the size the checkpoint was trained for (320 for official models)
     template_size: 0          # 0: the checkpoint's own (80)

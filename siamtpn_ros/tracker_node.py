@@ -115,11 +115,15 @@ class TrackerNode(Node):
                                                 'lost_after_frames', 'crop')}
         settings = {k: v for k, v in settings.items() if not (k.endswith('_size') and v == 0)}
         try:
-            return Tracker.from_checkpoint(weights, backend=self._param('backend'),
-                                           threads=self._param('threads'),
-                                           precision=self._param('precision'), **settings)
+            tracker = Tracker.from_checkpoint(weights, backend=self._param('backend'),
+                                              threads=self._param('threads'),
+                                              precision=self._param('precision'), **settings)
         except ValueError as exc:
             raise SiamTPNError(f"parameter 'weights' ({weights}): {exc}") from None
+        if 'auto' in (self._param('backend'), self._param('precision')):
+            self.get_logger().info(f'backend {self._param("backend")}, precision {self._param("precision")}: '
+                                   f'running {tracker.backend.name} {tracker.backend.precision}')
+        return tracker
 
     # --- frames (frames group): cheap, never blocks on inference -------------------------------
     def _on_frame(self, raw: bytes) -> None:

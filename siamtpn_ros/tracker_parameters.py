@@ -9,8 +9,9 @@ from rclpy.parameter import Parameter
 DEFAULTS: Dict[str, Tuple[Any, str]] = {
     'weights': ('', 'checkpoint: official .pth.tar, bare state_dict or siamtpn_ros format; '
                     'empty: the shipped default model'),
-    'backend': ('torch', 'inference backend'),
-    'precision': ('fp32', 'inference precision'),
+    'backend': ('auto', 'inference backend: auto (the fastest that runs here), torch, onnxruntime, openvino '
+                        'or amx'),
+    'precision': ('auto', "inference precision: auto (the backend's fastest), fp32 or bf16"),
     'threads': (1, 'CPU threads for inference'),
     'search_size': (0, "search crop side in pixels; 0: the checkpoint's own (320 for official models)"),
     'template_size': (0, "template crop side in pixels; 0: the checkpoint's own (80)"),

@@ -158,3 +158,38 @@ def test_openvino_refuses_a_crop_of_another_size(project_checkpoint, backend, pr
     engine.set_template(np.zeros((80, 80, 3), np.uint8))
     with pytest.raises(SiamTPNError, match='built for 256x256'):
         engine.search(np.zeros((320, 320, 3), np.uint8))
+
+
+def _expected_auto(precision: str) -> tuple:
+    """What 'auto' must pick on this machine: the first of amx > openvino bf16 > openvino fp32 > torch."""
+    try:
+        import openvino  # noqa: F401
+    except ImportError:
+        return ('torch', 'fp32')
+    if precision == 'fp32':
+        return ('openvino', 'fp32')
+    return ('amx', 'bf16') if amx_available() else ('openvino', None)  # None: bf16 where the CPU has it
+
+
+@pytest.mark.parametrize('precision', ['auto', 'fp32', 'bf16'])
+def test_auto_backend_takes_the_fastest_that_runs_here(reference_model, precision):
+    backend = create_backend('auto', reference_model, precision, 80, 256)
+    name, expected_precision = _expected_auto(precision)
+    assert backend.name == name
+    assert expected_precision is None or backend.precision == expected_precision
+
+
+def test_auto_backend_without_amx_and_without_openvino(reference_model, monkeypatch):
+    import siamtpn_core.kernels.amx_neck as amx_neck
+    monkeypatch.setattr(amx_neck, 'amx_available', lambda: False)
+    real_import = builtins.__import__
+
+    def no_openvino(name, *args, **kwargs):
+        if name == 'openvino' or name.startswith('openvino.'):
+            raise ImportError('no openvino here')
+        return real_import(name, *args, **kwargs)
+    monkeypatch.setattr(builtins, '__import__', no_openvino)
+    backend = create_backend('auto', reference_model, 'auto', 80, 256)
+    assert (backend.name, backend.precision) == ('torch', 'fp32')
+    with pytest.raises(SiamTPNError, match='no backend runs here'):
+        create_backend('auto', reference_model, 'bf16', 80, 256)

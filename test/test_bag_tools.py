@@ -61,8 +61,8 @@ def test_round_trip_through_tracker_node_matches_core(tmp_path, ros_env, project
     made = _tool('seq2bag', sequence, tmp_path / 'in', '--storage', storage, '--fps', 10)
     assert made.returncode == 0, made.stderr
     assert topics(str(tmp_path / 'in'))['/camera/image_raw'] == ('sensor_msgs/msg/Image', 12)
-    parameters = {'weights': str(project_checkpoint), 'max_frame_age_ms': 0.0, 'score_threshold': 0.0,
-                  'image_reliability': 'reliable'}
+    parameters = {'weights': str(project_checkpoint), 'backend': 'torch', 'max_frame_age_ms': 0.0,
+                  'score_threshold': 0.0, 'image_reliability': 'reliable'}
     node = start_node('tracker_node', ros_env, parameters, remaps=['image:=/camera/image_raw'])
     try:
         replay = _tool('bag_replay', tmp_path / 'in', tmp_path / 'out', '--storage', storage, env=ros_env)

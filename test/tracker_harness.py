@@ -64,7 +64,9 @@ class TrackerUnderTest:
 
     def __init__(self, env: dict, weights, **parameters) -> None:
         """`weights` None starts the node without the parameter (on the default model)."""
-        params = {'image_reliability': 'reliable', 'score_threshold': 0.0, 'max_frame_age_ms': 0.0,
+        # torch: the exact reference the tests compare boxes with (the node's default is the fastest)
+        params = {'backend': 'torch', 'image_reliability': 'reliable', 'score_threshold': 0.0,
+                  'max_frame_age_ms': 0.0,
                   **({} if weights is None else {'weights': str(weights)}), **parameters}
         log = tempfile.NamedTemporaryFile(prefix='tracker_node_', suffix='.log', delete=False)
         log.close()

@@ -7,9 +7,15 @@ from ..models.siamtpn import SiamTPN
 from .base import InferenceBackend
 from .torch_backend import TorchBackend
 
-# backend -> precisions it accepts
-PRECISIONS: Dict[str, Tuple[str, ...]] = {'torch': ('fp32',), 'onnxruntime': ('fp32',),
-                                          'openvino': ('fp32', 'bf16'), 'amx': ('bf16',)}
+# backend -> precisions it accepts; 'auto' precision is the backend's fastest
+PRECISIONS: Dict[str, Tuple[str, ...]] = {'torch': ('fp32', 'auto'), 'onnxruntime': ('fp32', 'auto'),
+                                          'openvino': ('fp32', 'bf16', 'auto'), 'amx': ('bf16', 'auto'),
+                                          'auto': ('fp32', 'bf16', 'auto')}
+# What 'auto' tries, fastest first; each runs only where it works (amx: AMX-BF16 and a C compiler;
+# openvino bf16: the package, and bf16 where the CPU has it, else it runs f32 and says so).
+AUTO_ORDER: Tuple[Tuple[str, str], ...] = (('amx', 'bf16'), ('openvino', 'bf16'), ('openvino', 'fp32'),
+                                           ('torch', 'fp32'))
+_FASTEST_PRECISION = {'torch': 'fp32', 'onnxruntime': 'fp32', 'openvino': 'bf16', 'amx': 'bf16'}
 
 
 def available_backends() -> list:
@@ -19,11 +25,19 @@ def available_backends() -> list:
 
 def create_backend(name: str, model: SiamTPN, precision: str = 'fp32', template_size: int = 80,
                    search_size: int = 320, threads: int = 1) -> InferenceBackend:
-    """Build the named backend around a loaded model, for fixed crop sizes."""
+    """Build the named backend around a loaded model, for fixed crop sizes.
+
+    'auto' builds the first of `AUTO_ORDER` that runs here (only fp32 ones when `precision` is fp32,
+    only bf16 ones when it is bf16); the backend's `name` and `precision` say which it took.
+    """
     if name not in PRECISIONS:
         raise SiamTPNError(f"unknown backend '{name}' (available: {', '.join(available_backends())})")
     if precision not in PRECISIONS[name]:
         raise SiamTPNError(f"backend '{name}' runs {' or '.join(PRECISIONS[name])}, not '{precision}'")
+    if name == 'auto':
+        return _fastest_backend(model, precision, template_size, search_size, threads)
+    if precision == 'auto':
+        precision = _FASTEST_PRECISION[name]
     if name == 'torch':
         return TorchBackend(model, template_size, search_size)
     if name == 'onnxruntime':
@@ -38,6 +52,26 @@ def create_backend(name: str, model: SiamTPN, precision: str = 'fp32', template_
                           RuntimeWarning)
     from .openvino_backend import OpenVinoBackend
     return OpenVinoBackend(model, template_size, search_size, threads, precision)
+
+
+def _fastest_backend(model: SiamTPN, precision: str, template_size: int, search_size: int,
+                     threads: int) -> InferenceBackend:
+    reasons = []
+    for name, candidate in AUTO_ORDER:
+        if precision != 'auto' and candidate != precision:
+            continue
+        if name == 'amx':
+            from ..kernels.amx_neck import amx_available
+            if not amx_available():
+                reasons.append('amx: this CPU has no AMX-BF16')
+                continue
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter('error', RuntimeWarning)  # a fallback inside amx is a failure here
+                return create_backend(name, model, candidate, template_size, search_size, threads)
+        except (SiamTPNError, RuntimeWarning, RuntimeError, OSError) as error:
+            reasons.append(f'{name} {candidate}: {error}')
+    raise SiamTPNError('no backend runs here: ' + '; '.join(reasons))
 
 
 __all__ = ['InferenceBackend', 'TorchBackend', 'available_backends', 'create_backend']
