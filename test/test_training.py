@@ -208,6 +208,16 @@ def test_resume_continues_exactly_and_checkpoints_load_as_trackers(tmp_path) -> 
         assert 0.0 <= tracker.track(image).score <= 1.0
 
 
+def test_resume_takes_the_schedule_given_now(tmp_path) -> None:
+    Trainer(TINY, _settings(tmp_path, epochs=2), [Procedural(seed=2)], [1.0]).train()  # drop at 10
+    shortened = Trainer(TINY, _settings(tmp_path, epochs=3, lr_drop_epoch=2), [Procedural(seed=2)], [1.0])
+    shortened.resume(latest_checkpoint(str(tmp_path)))
+    assert [g['lr'] for g in shortened.optimizer.param_groups] == pytest.approx([1e-4, 1e-4])
+    shortened.train()
+    state = torch.load(latest_checkpoint(str(tmp_path)), weights_only=True)
+    assert state['epoch'] == 3 and state['lr_scheduler']['step_size'] == 2
+
+
 def test_two_process_ddp_ranks_end_with_identical_weights(tmp_path) -> None:
     import siamtpn_core
     package_root = str(Path(siamtpn_core.__file__).resolve().parents[1])  # the code under test

@@ -240,7 +240,13 @@ class Trainer:
         self.model.load_state_dict(state['net'])
         self.optimizer.load_state_dict(state['optimizer'])
         self.scheduler.load_state_dict(state['lr_scheduler'])
+        # The schedule given now wins (a run may be shortened or lengthened when it is resumed); the
+        # learning rates follow from it and the epochs done.
+        self.scheduler.step_size = self.settings.lr_drop_epoch
         self.epoch = int(state['epoch'])
+        drops = self.epoch // self.settings.lr_drop_epoch
+        for group, base in zip(self.optimizer.param_groups, self.scheduler.base_lrs):
+            group['lr'] = base * self.scheduler.gamma ** drops
         self.history = list(state.get('history', []))
 
     def _write_logs(self) -> None:
