@@ -69,6 +69,38 @@ if ! is_done vision_msgs "$msg_digest"; then
   mark_done vision_msgs "$msg_digest"
 fi
 
+step "ros2 command line and launch (test equipment from ../shared/vendor/ros2-jazzy)"
+VENDOR="${SIAMTPN_ROS2_VENDOR:-$ROOT/../shared/vendor/ros2-jazzy}"
+if [ -d "$VENDOR" ]; then
+  vendor_digest="$(digest "$VENDOR/COMMITS.txt" "$ROOT/scripts/setup_env.sh")"
+  if ! is_done ros2cli "$vendor_digest"; then
+    rm -f "$STAMPS/ros2cli"
+    "$PY" -m pip install --disable-pip-version-check -q psutil osrf-pycommon==2.0.2 \
+      2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
+    # composition_interfaces (launch_ros imports it) is a message package: CMake, as vision_msgs.
+    rm -rf "$BUILD/composition_interfaces"
+    export AMENT_PREFIX_PATH="$VENV" CMAKE_PREFIX_PATH="$VENV"
+    cmake -S "$VENDOR/rcl_interfaces/composition_interfaces" -B "$BUILD/composition_interfaces" \
+      -DCMAKE_INSTALL_PREFIX="$VENV" -DPython3_EXECUTABLE="$PY" -DBUILD_TESTING=OFF \
+      -DCMAKE_BUILD_TYPE=Release > "$BUILD/composition_interfaces.log" 2>&1 \
+      && cmake --build "$BUILD/composition_interfaces" -j"$(nproc)" >> "$BUILD/composition_interfaces.log" 2>&1 \
+      && cmake --install "$BUILD/composition_interfaces" > /dev/null \
+      || { tail -30 "$BUILD/composition_interfaces.log"; false; }
+    # The Python packages, each from a scratch copy (the vendor folder is read-only); --no-deps: their
+    # install_requires name PyPI projects that are something else.
+    rm -rf "$BUILD/ros2-vendor" && mkdir -p "$BUILD/ros2-vendor"
+    while IFS= read -r setup; do
+      package="$(dirname "$setup")"
+      cp -r "$package" "$BUILD/ros2-vendor/"
+      "$PY" -m pip install --disable-pip-version-check -q --no-deps --no-build-isolation \
+        "$BUILD/ros2-vendor/$(basename "$package")" 2> >(grep -v "is ignored: it is neither" >&2)
+    done < <(find "$VENDOR" -name setup.py | sort)
+    mark_done ros2cli "$vendor_digest"
+  fi
+else
+  echo "    $VENDOR absent: no ros2 command line here (the tests that need it skip, naming it)"
+fi
+
 step "siamtpn_ros package (setup.py install, as colcon does)"
 "$PY" "$ROOT/scripts/install_package.py" "$VENV"
 
