@@ -22,16 +22,19 @@ SHUTDOWN_DEADLINE_S = 1.5  # callbacks still running after this are abandoned, w
 
 
 class StopSignal:
-    """SIGINT/SIGTERM set an event; a second signal ends the process at once."""
+    """SIGINT/SIGTERM set an event.
+
+    A repeated signal changes nothing: Ctrl-C under `ros2 launch` reaches a node twice (the terminal
+    signals the whole process group, and launch forwards its own), and the shutdown deadline already
+    bounds how long the exit takes.
+    """
 
     def __init__(self) -> None:
         self.event = threading.Event()
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, self._handle)
 
-    def _handle(self, signum: int, _frame) -> None:
-        if self.event.is_set():
-            os._exit(128 + signum)
+    def _handle(self, _signum: int, _frame) -> None:
         self.event.set()
 
 
