@@ -29,9 +29,9 @@ from siamtpn_core import Tracker
 from siamtpn_core.checkpoint import save_random_checkpoint
 from siamtpn_core.sequences import list_frames, read_groundtruth, read_rgb
 from siamtpn_core.synthetic import ProceduralSequence
-from siamtpn_ros.bag_io import stamp_ns
-from siamtpn_ros.client_node import ClientNode
-from siamtpn_ros.launching import isolated_ros_environment, start_node, stop_node
+from siamtpn_ros.bags.bag_io import stamp_ns
+from siamtpn_ros.common.client_node import ClientNode
+from siamtpn_ros.common.launching import isolated_ros_environment, start_node, stop_node
 
 SHARED_SEQUENCE = pathlib.Path(__file__).resolve().parents[2] / 'shared' / 'data' / 'sequences' / 'uav_boat1'
 

@@ -23,11 +23,11 @@ from tqdm import tqdm
 from vision_msgs.msg import Detection2D
 
 from siamtpn_core.checkpoint import DEFAULT_MODEL
-from siamtpn_ros.bag_io import BagWriter, detection_box
-from siamtpn_ros.client_node import ClientNode, stop_on_ctrl_c
-from siamtpn_ros.launching import isolated_ros_environment, start_node, stop_node
-from siamtpn_ros.run_analysis import load_run, plot_run, summarize, write_video
-from siamtpn_ros.tools import bag_replay, evaluate
+from siamtpn_ros.bags.bag_io import BagWriter, detection_box
+from siamtpn_ros.common.client_node import ClientNode, stop_on_ctrl_c
+from siamtpn_ros.common.launching import isolated_ros_environment, start_node, stop_node
+from siamtpn_ros.bags.run_analysis import load_run, plot_run, summarize, write_video
+from siamtpn_ros.bags import bag_replay, evaluate
 
 RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
 RECORDED = {'/camera/image_raw': (Image, 'sensor_msgs/msg/Image'),

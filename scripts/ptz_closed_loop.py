@@ -11,8 +11,8 @@ import json
 import os
 import sys
 
-from siamtpn_ros.closed_loop import centring_metrics, plot_closed_loop, run_oracle_loop
-from siamtpn_ros.launching import isolated_ros_environment
+from siamtpn_ros.ptz.closed_loop import centring_metrics, plot_closed_loop, run_oracle_loop
+from siamtpn_ros.common.launching import isolated_ros_environment
 
 RUNS = {'slow': 1.0, 'fast': 2.5}
 

@@ -28,7 +28,7 @@ from benchmark_latency import Driver
 from siamtpn_core.checkpoint import DEFAULT_MODEL
 from siamtpn_core.sequences import list_frames, read_groundtruth, read_rgb
 from siamtpn_core.synthetic import ProceduralSequence
-from siamtpn_ros.launching import isolated_ros_environment, start_node
+from siamtpn_ros.common.launching import isolated_ros_environment, start_node
 
 SHARED_SEQUENCE = pathlib.Path(__file__).resolve().parents[2] / 'shared' / 'data' / 'sequences' / 'uav_boat1'
 

@@ -5,7 +5,7 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from conftest import EXECUTABLES
-from siamtpn_ros.client_node import ClientNode
+from siamtpn_ros.common.client_node import ClientNode
 
 
 def start_node(name: str, env: dict, parameters: Dict[str, object], remaps: Optional[List[str]] = None,

@@ -11,7 +11,7 @@ from ros_harness import start_node, stop_node
 from siamtpn_core import Tracker
 from siamtpn_core.evaluation.metrics import evaluate
 from siamtpn_core.synthetic import ProceduralSequence
-from siamtpn_ros.bag_io import detection_box, read_messages, stamp_ns, topics
+from siamtpn_ros.bags.bag_io import detection_box, read_messages, stamp_ns, topics
 
 BOX = [[10.0, 20.0, 10.0, 10.0]] * 4
 
@@ -113,7 +113,7 @@ def test_malformed_inputs_give_clear_errors(tmp_path, ros_env) -> None:
     no_images = tmp_path / 'no_images'
     result = _tool('bag_replay', tmp_path / 'missing_bag', tmp_path / 'o1', env=ros_env)
     assert result.returncode == 2 and 'missing_bag: bag not found' in result.stderr
-    from siamtpn_ros.bag_io import BagWriter, build
+    from siamtpn_ros.bags.bag_io import BagWriter, build
     with BagWriter(str(no_images)) as bag:
         bag.write('/other', build('vision_msgs/msg/Detection2D'), 1)
     result = _tool('bag_replay', no_images, tmp_path / 'o2', env=ros_env)

@@ -9,7 +9,7 @@ import pytest
 
 from conftest import ROOT
 from siamtpn_core.checkpoint import DEFAULT_MODEL
-from siamtpn_ros.bag_io import detection_box, read_messages, stamp_ns
+from siamtpn_ros.bags.bag_io import detection_box, read_messages, stamp_ns
 
 MODEL = DEFAULT_MODEL
 

@@ -1,8 +1,8 @@
 """Which frames tracker_node tracks: stray sizes, rescaled streams and stamps of another clock."""
 import pytest
 
-from siamtpn_ros.frame_admission import (MAX_PLAUSIBLE_AGE_MS, ResolutionGate, SizeVerdict, StampJudge,
-                                         too_small)
+from siamtpn_ros.tracking.frame_admission import (MAX_PLAUSIBLE_AGE_MS, ResolutionGate, SizeVerdict,
+                                                  StampJudge, too_small)
 
 
 def test_same_aspect_ratio_rescales_the_track() -> None:

@@ -7,8 +7,8 @@ import cv2
 import numpy as np
 import pytest
 
-from siamtpn_ros.image_conversion import (compressed_size, compressed_to_rgb, image_to_rgb,
-                                          ImageConversionError, PNG_SIGNATURE)
+from siamtpn_ros.tracking.image_conversion import (compressed_size, compressed_to_rgb, image_to_rgb,
+                                                   ImageConversionError, PNG_SIGNATURE)
 from tracker_harness import encode
 
 RGB = np.random.default_rng(4).integers(0, 256, (24, 32, 3), dtype=np.uint8)
@@ -127,7 +127,7 @@ def test_raw_frames_above_the_pixel_limit_are_refused() -> None:
 def test_cdr_reader_matches_rclpy_and_refuses_truncated_bytes() -> None:
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import CompressedImage
-    from siamtpn_ros.cdr_image import parse_compressed, parse_image
+    from siamtpn_ros.tracking.cdr_image import parse_compressed, parse_image
     msg = encode(RGB, 'bgr8', 5)
     msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id = 12, 345, 'cam_optical'
     raw = serialize_message(msg)

@@ -57,19 +57,23 @@ def test_vision_msgs_type_hashes_match_jazzy() -> None:
 @pytest.mark.parametrize('name, nodes', [('siamtpn.launch.py', {'tracker_node', 'ptz_controller_node'}),
                                          ('ptz_sim.launch.py', {'ptz_sim_node', 'tracker_node',
                                                                 'ptz_controller_node'})])
-def test_launch_files_start_installed_nodes_with_installed_configs(name, nodes) -> None:
-    """Without the launch package (no wheel here) the files are checked statically."""
+def test_launch_files_start_installed_nodes_with_installed_configs(name, nodes, monkeypatch) -> None:
+    """Checked statically, then loaded by the launch package (installed with the ros2 CLI)."""
     launch_file = VENV / 'share' / 'siamtpn_ros' / 'launch' / name
     tree = ast.parse(launch_file.read_text())
     strings = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)}
     assert nodes | {'tracker.yaml', 'ptz.yaml'} <= strings
     assert all((EXECUTABLES / node).is_file() for node in nodes)
     try:  # (the repo's own launch/ folder is a namespace package named `launch`: import a submodule)
+        from launch.launch_context import LaunchContext
         from launch.launch_description_sources import PythonLaunchDescriptionSource
     except ImportError:
-        pytest.skip('launch package not installed (no PyPI wheel for Jazzy): only checked statically')
-    description = PythonLaunchDescriptionSource(str(launch_file)).get_launch_description(None)
-    assert description.entities
+        pytest.skip('launch package not installed (no PyPI wheel for Jazzy; scripts/setup_env.sh installs it '
+                    'from ../shared/vendor/ros2-jazzy): only checked statically')
+    monkeypatch.setenv('AMENT_PREFIX_PATH', str(VENV))
+    description = PythonLaunchDescriptionSource(str(launch_file)).get_launch_description(LaunchContext())
+    started = {getattr(e, 'node_executable', None) for e in description.entities}
+    assert nodes <= started
 
 
 def test_detection_and_image_round_trip_between_processes(ros_env: dict) -> None:

@@ -1,7 +1,7 @@
 """tracker_node ends within 2 s of SIGTERM or SIGINT, exit code 0, in whatever state it is in.
 
 rclpy's own handling let a SIGTERM be lost about half the time after a run of tracked frames (see
-siamtpn_ros.node_runner); the failure was intermittent, so every state is tried several times.
+siamtpn_ros.common.node_runner); the failure was intermittent, so every state is tried several times.
 """
 import signal
 import time

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from siamtpn_ros.closed_loop import centring_errors, run_oracle_loop
+from siamtpn_ros.ptz.closed_loop import centring_errors, run_oracle_loop
 
 RATE_HZ, TIMEOUT_S, MAX_RATE, ZOOM_MAX_RATE = 20.0, 0.4, 1.5, 0.5
 

@@ -7,9 +7,9 @@ from sensor_msgs.msg import JointState
 from vision_msgs.msg import Detection2D
 
 from ros_harness import Client, start_node, stop_node
-from siamtpn_ros.ptz_control import (angular_errors, AxisController, AxisGains, CommandHistory,
-                                     intrinsics_from_fov, TargetRateEstimator, ZoomController, zoom_rate,
-                                     ZoomGains)
+from siamtpn_ros.ptz.ptz_control import (angular_errors, AxisController, AxisGains, CommandHistory,
+                                         intrinsics_from_fov, TargetRateEstimator, ZoomController, zoom_rate,
+                                         ZoomGains)
 
 DT = 1 / 30
 

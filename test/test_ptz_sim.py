@@ -8,7 +8,7 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 from vision_msgs.msg import Detection2D
 
 from ros_harness import Client, start_node, stop_node
-from siamtpn_ros.ptz_scene import CameraModel, HeadLimits, HeadState, PtzHead, PtzWorld
+from siamtpn_ros.ptz.ptz_scene import CameraModel, HeadLimits, HeadState, PtzHead, PtzWorld
 
 RELIABLE = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE)
 

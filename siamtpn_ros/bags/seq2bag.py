@@ -20,7 +20,7 @@ import numpy as np
 from tqdm import tqdm
 
 from siamtpn_core.sequences import list_frames, read_groundtruth, SequenceError
-from siamtpn_ros.bag_io import BagError, BagWriter, build, STORAGES
+from .bag_io import BagError, BagWriter, build, STORAGES
 
 IMAGE_TOPIC, INFO_TOPIC, TRUTH_TOPIC = '/camera/image_raw', '/camera/camera_info', '/groundtruth'
 

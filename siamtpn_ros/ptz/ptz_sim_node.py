@@ -17,7 +17,7 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from vision_msgs.msg import Detection2D, ObjectHypothesisWithPose
 
-from .node_runner import run_node
+from ..common.node_runner import run_node
 from .ptz_scene import CameraModel, HeadLimits, HeadState, PtzHead, PtzWorld
 
 DEFAULTS = {

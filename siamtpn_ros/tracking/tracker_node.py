@@ -22,13 +22,14 @@ from siamtpn_core import Tracker, TrackState
 from siamtpn_core.checkpoint import DEFAULT_MODEL
 from siamtpn_core.errors import SiamTPNError
 
-from . import messages, tracker_parameters as params
+from ..common import messages
+from . import tracker_parameters as params
 from .frame_buffer import FrameBuffer
 from .cdr_image import parse_compressed, parse_image, RawCompressedImage
 from .frame_admission import MIN_FRAME_SIDE, ResolutionGate, SizeVerdict, StampJudge, too_small
 from .image_conversion import (check_pixel_count, compressed_size, compressed_to_rgb, image_to_rgb,
                                ImageConversionError, rgb_to_bgr8_bytes)
-from .node_runner import run_node
+from ..common.node_runner import run_node
 
 THROTTLE_S = 2.0
 

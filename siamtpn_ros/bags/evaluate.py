@@ -19,7 +19,7 @@ import numpy as np
 from siamtpn_core.evaluation.metrics import evaluate, iou, valid_truth
 from siamtpn_core.evaluation.report import format_table, plot_curves, plot_iou_over_time, write_json
 from siamtpn_core.sequences import groundtruth_array, SequenceError
-from siamtpn_ros.bag_io import BagError, detection_box, read_messages, stamp_ns
+from .bag_io import BagError, detection_box, read_messages, stamp_ns
 
 NAN_BOX = (math.nan,) * 4
 COLUMNS = ('sequence', 'frames', 'auc', 'precision_20', 'normalised_precision', 'mean_iou', 'fps',

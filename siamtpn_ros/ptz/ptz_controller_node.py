@@ -9,7 +9,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, JointState
 from vision_msgs.msg import Detection2D
 
-from .node_runner import run_node
+from ..common.node_runner import run_node
 from .ptz_control import (angular_errors, AxisController, AxisGains, CommandHistory, intrinsics_from_fov,
                           TargetRateEstimator, ZoomController, ZoomGains)
 

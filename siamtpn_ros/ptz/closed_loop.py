@@ -15,8 +15,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from vision_msgs.msg import Detection2D
 
-from .client_node import ClientNode
-from .launching import start_node, stop_node
+from ..common.client_node import ClientNode
+from ..common.launching import start_node, stop_node
 
 RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
 ORACLE_TOPIC = '/oracle/detection'

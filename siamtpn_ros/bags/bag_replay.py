@@ -23,9 +23,9 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image, JointState
 from tqdm import tqdm
 from vision_msgs.msg import Detection2D
 
-from siamtpn_ros.bag_io import (BagError, BagWriter, CAMERA_INFO, COMPRESSED, DETECTION, detection_box,
-                                DIAGNOSTICS, IMAGE, read_messages, stamp_ns, STORAGES, topics)
-from siamtpn_ros.client_node import ClientNode, stop_on_ctrl_c
+from .bag_io import (BagError, BagWriter, CAMERA_INFO, COMPRESSED, DETECTION, detection_box, DIAGNOSTICS,
+                     IMAGE, read_messages, stamp_ns, STORAGES, topics)
+from ..common.client_node import ClientNode, stop_on_ctrl_c
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 ROS_TYPES = {IMAGE: Image, COMPRESSED: CompressedImage, CAMERA_INFO: CameraInfo, DETECTION: Detection2D}

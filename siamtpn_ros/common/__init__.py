@@ -1,0 +1,1 @@
+"""What every node and tool shares: start-up and shutdown, on-demand client nodes, launching, messages."""

@@ -1,0 +1,1 @@
+"""tracker_node and what it needs: parameters, frame admission, image conversion."""
