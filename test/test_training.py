@@ -235,3 +235,24 @@ def test_two_process_ddp_ranks_end_with_identical_weights(tmp_path) -> None:
     for name in ranks[0]:
         assert torch.equal(ranks[0][name], ranks[1][name]), name
     assert any(not torch.equal(ranks[0][k], initial[k]) for k in initial)  # it did train
+
+
+def test_batchnorm_recalibration_takes_exact_averages_and_changes_no_weight(tmp_path) -> None:
+    from siamtpn_core.models.siamtpn import SiamTPN
+    from siamtpn_core.training.batchnorm import head_norms, recalibrate_batchnorm
+    torch.manual_seed(0)
+    model = SiamTPN(TINY)
+    processor = PairProcessor(PairSettings(template_size=80, search_size=128), TINY.feature_size(128))
+    pairs = PairDataset([Procedural(seed=4)], [1.0], processor, 12, seed=1)
+    first = model.head.cls_head[0][1]  # the first BatchNorm of the class tower sees the correlation
+    seen = []
+    handle = first.register_forward_hook(lambda module, inputs, output: seen.append(inputs[0]))
+    weights = {k: v.clone() for k, v in model.state_dict().items()
+               if 'running' not in k and 'num_batches' not in k}
+    assert recalibrate_batchnorm(model, pairs, batch_size=4, progress=False) == 12
+    handle.remove()
+    features = torch.cat(seen)
+    torch.testing.assert_close(first.running_mean, features.mean(dim=(0, 2, 3)), rtol=1e-4, atol=1e-5)
+    assert all(torch.equal(v, model.state_dict()[k]) for k, v in weights.items())
+    assert not model.training and all(norm.momentum == 0.1 for norm in head_norms(model))
+    assert len(head_norms(model)) == 4  # two per tower; the backbone's stay frozen

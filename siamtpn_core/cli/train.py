@@ -10,7 +10,8 @@ from typing import List, Optional, Sequence, Tuple
 
 from ..errors import CheckpointError
 from ..models.config import PRESETS
-from ..training.pairs import PairSettings
+from ..training.pairs import PairProcessor, PairSettings
+from ..training.sampling import PairDataset
 from ..training.datasets import DatasetEntryError, PairSource, open_source
 from ..training.trainer import Trainer, TrainSettings, export_model, latest_checkpoint
 
@@ -31,6 +32,17 @@ def parse_data(specs: Sequence[str], seed: int) -> Tuple[List[PairSource], List[
         sources.append(open_source(kind, root, seed=seed))
         ratios.append(float(ratio))
     return sources, ratios
+
+
+def calibration_pairs(sources: Sequence[PairSource], ratios: Sequence[float], trainer: Trainer, count: int,
+                      seed: int) -> Optional[PairDataset]:
+    """`count` pairs of the real (non-procedural) sources, cropped as in training but unblurred."""
+    if count <= 0:
+        return None
+    real = [(s, r) for s, r in zip(sources, ratios) if s.name != 'procedural'] or list(zip(sources, ratios))
+    training = trainer.dataset.processor
+    processor = PairProcessor(replace(training.settings, blur_probability=0.0), training.grid)
+    return PairDataset([s for s, _ in real], [r for _, r in real], processor, count, seed + 1)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -64,6 +76,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help='pretrained ShuffleNetV2 weights: a NanoDet checkpoint or a torchvision state_dict')
     p.add_argument('--resume', default='', help="a checkpoint to continue from, or 'auto' for the latest")
     p.add_argument('--export', default='', help='after training, write the final weights here (deployable)')
+    p.add_argument('--bn-pairs', type=int, default=0,
+                   help='before exporting, re-estimate the head BatchNorm statistics on this many pairs of '
+                        'the non-procedural sources (0: keep the training averages)')
     return p
 
 
@@ -114,7 +129,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 130
     if args.export and trainer.is_main:
         final = latest_checkpoint(args.output)
-        export_model(final, args.export)
+        calibration = calibration_pairs(sources, ratios, trainer, args.bn_pairs, args.seed)
+        export_model(final, args.export, calibration)
         print(f'exported {final} -> {args.export}')
     return 0
 

@@ -18,6 +18,7 @@ from ..checkpoint import save_checkpoint
 from ..models.config import SiamTPNConfig
 from ..models.pretrained import load_backbone_weights
 from ..models.siamtpn import SiamTPN
+from .batchnorm import recalibrate_batchnorm
 from .datasets import PairSource
 from .losses import LossWeights, siamtpn_loss
 from .pairs import PairProcessor, PairSettings, collate
@@ -265,11 +266,22 @@ class Trainer:
         plot_losses(self.history, os.path.join(out, 'loss.png'))
 
 
-def export_model(checkpoint: str, path: str) -> None:
-    """Write a training checkpoint's weights as a deployable siamtpn_ros checkpoint."""
+def export_model(checkpoint: str, path: str, calibration: Optional[PairDataset] = None) -> None:
+    """Write a training checkpoint's weights as a deployable siamtpn_ros checkpoint.
+
+    With `calibration`, the head's BatchNorm statistics are first re-estimated on those pairs
+    (see `batchnorm.recalibrate_batchnorm`); the export records how many.
+    """
     state = torch.load(checkpoint, map_location='cpu', weights_only=True)
+    weights, extra = state['net'], {}
+    if calibration is not None:
+        model = SiamTPN(SiamTPNConfig(**{k: tuple(v) if isinstance(v, list) else v
+                                         for k, v in state['siamtpn_config'].items()}))
+        model.load_state_dict(weights)
+        extra['batchnorm_pairs'] = recalibrate_batchnorm(model, calibration)
+        weights = model.state_dict()
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    save_checkpoint(path, state['net'], state['siamtpn_config'], epoch=state['epoch'])
+    save_checkpoint(path, weights, state['siamtpn_config'], epoch=state['epoch'], **extra)
 
 
 def plot_losses(history: Sequence[Dict[str, float]], path: str) -> None:
