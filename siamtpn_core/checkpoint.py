@@ -18,7 +18,7 @@ from .errors import CheckpointError
 PROJECT_FORMAT = 'siamtpn_ros/1'
 # The model trained here and shipped with the package, loaded when no weights are given
 # (data/siamtpn_default.json records its training run and data).
-DEFAULT_MODEL = pathlib.Path(__file__).resolve().parent / 'data' / 'siamtpn_demo.pt'
+DEFAULT_MODEL = pathlib.Path(__file__).resolve().parent / 'data' / 'siamtpn_default.pt'
 
 _ALLOWED_GLOBALS = {
     ('collections', 'OrderedDict'): collections.OrderedDict,

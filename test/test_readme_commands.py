@@ -1,0 +1,194 @@
+"""The README's ROS commands as a user types them, through the real `ros2` CLI and `ros2 launch`.
+
+Each command is taken from the README's text (a README edit that breaks a command breaks a test);
+only placeholders (SEQ_DIR, CKPT, the example box) are filled in. Every process runs in a session of
+its own with its own ROS_DOMAIN_ID, ROS_HOME and loopback discovery; `ros2 run` and `ros2 launch` are
+signalled as a group (`ros2 run` does not forward signals to the node it starts).
+"""
+import json
+import os
+import pathlib
+import re
+import shlex
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import yaml
+
+from conftest import ROOT, SEQUENCES, VENV, require
+
+ROS2 = VENV / 'bin' / 'ros2'
+VENDOR = ROOT.parent / 'shared' / 'vendor' / 'ros2-jazzy'
+HELPERS = pathlib.Path(__file__).parent / 'helpers'
+
+
+def readme_command(prefix: str) -> str:
+    """The README line (in a bash block) that starts with `prefix`, without its trailing comment."""
+    text = (ROOT / 'README.md').read_text()
+    for block in re.findall(r'```bash\n(.*?)```', text, re.S):
+        for line in block.splitlines():
+            if line.startswith(prefix):
+                return re.sub(r'\s+#.*$', '', line).rstrip(' &')
+    raise AssertionError(f'no README command starts with {prefix!r}')
+
+
+@pytest.fixture()
+def cli(ros_env, tmp_path):
+    """Run README commands with the real ros2; yields a helper object; stops everything at the end."""
+    if not ROS2.exists():
+        pytest.skip(f'the ros2 CLI is not installed: {VENDOR} is absent (scripts/setup_env.sh installs it)')
+    env = dict(ros_env, AMENT_PREFIX_PATH=str(VENV), ROS_HOME=str(tmp_path / 'ros_home'),
+               PATH=f'{VENV / "bin"}:{os.environ["PATH"]}')
+    helper = Cli(env, tmp_path)
+    yield helper
+    helper.close()
+
+
+class Cli:
+    """Starts and runs commands the way a shell does, each in its own session."""
+
+    def __init__(self, env: dict, folder: pathlib.Path) -> None:
+        self.env, self.folder, self.background = env, folder, []
+
+    def run(self, command: str, timeout: float = 60) -> subprocess.CompletedProcess:
+        return subprocess.run(shlex.split(command), env=self.env, capture_output=True, text=True,
+                              timeout=timeout, cwd=self.folder)
+
+    def start(self, command, name: str) -> subprocess.Popen:
+        args = shlex.split(command) if isinstance(command, str) else command
+        log = open(self.folder / f'{name}.log', 'w')
+        process = subprocess.Popen(args, env=self.env, stdout=log, stderr=subprocess.STDOUT,
+                                   start_new_session=True, cwd=self.folder)
+        process.log_path = self.folder / f'{name}.log'
+        self.background.append(process)
+        return process
+
+    def until(self, command: str, accept, timeout: float = 60) -> subprocess.CompletedProcess:
+        """Repeat a command until `accept(result)` (the daemon and discovery take a moment)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            result = self.run(command)
+            if accept(result) or time.monotonic() > deadline:
+                return result
+            time.sleep(1.0)
+
+    def interrupt(self, process: subprocess.Popen, timeout: float = 15) -> int:
+        """Ctrl-C to the process group, as a terminal sends it; the exit code."""
+        os.killpg(process.pid, signal.SIGINT)
+        try:
+            return process.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            raise AssertionError(f'{process.args} still running {timeout} s after Ctrl-C:\n'
+                                 f'{process.log_path.read_text()[-3000:]}')
+
+    def close(self) -> None:
+        for process in self.background:
+            if process.poll() is None:
+                os.killpg(process.pid, signal.SIGKILL)
+                process.wait()
+        subprocess.run([str(ROS2), 'daemon', 'stop'], env=self.env, capture_output=True, timeout=30)
+
+
+def _frames(cli: Cli, sequence: pathlib.Path, topic: str = '/camera/image_raw') -> pathlib.Path:
+    """Start the camera stand-in (first frame until the returned file exists); return that file."""
+    go = cli.folder / 'go'
+    cli.start([sys.executable, str(HELPERS / 'frame_publisher.py'), str(sequence), topic, str(go)], 'camera')
+    return go
+
+
+def _box_command(box) -> str:
+    template = readme_command('ros2 param set /tracker_node target_box "[4')
+    return template.replace('[410, 230, 60, 120]', '[' + ', '.join(str(int(round(v))) for v in box) + ']')
+
+
+def _echo_detection(cli: Cli, timeout: float = 60) -> dict:
+    result = cli.run(readme_command('ros2 topic echo --once /tracker_node/detection'), timeout=timeout)
+    assert result.returncode == 0, result.stderr
+    return yaml.safe_load(result.stdout.split('---')[0])
+
+
+def test_ros2_run_param_topic_and_service_as_the_readme_says(cli):
+    sequence = require(SEQUENCES / 'vot_bag', 'real evaluation sequence')
+    truth = [tuple(float(v) for v in line.split(',')) for line in
+             (sequence / 'groundtruth.txt').read_text().splitlines()]
+    run = readme_command('ros2 run siamtpn_ros tracker_node --ros-args -r image:=')
+    node = cli.start(run, 'tracker_node')
+    backend = cli.until(readme_command('ros2 param get /tracker_node backend'), lambda r: 'auto' in r.stdout)
+    assert 'String value is: auto' in backend.stdout, backend.stdout + backend.stderr
+    refused = cli.run(_box_command(truth[0]))
+    assert refused.returncode == 0  # ros2 param set exits 0 and says why on stderr
+    assert 'Setting parameter failed' in refused.stderr and 'no frame received yet' in refused.stderr
+    go = _frames(cli, sequence)
+    taken = cli.until(_box_command(truth[0]), lambda r: 'Set parameter successful' in r.stdout, timeout=30)
+    assert 'Set parameter successful' in taken.stdout, taken.stderr
+    echo = cli.start(readme_command('ros2 topic echo --once /tracker_node/detection').split() +
+                     ['--qos-reliability', 'reliable'], 'echo')
+    time.sleep(3.0)  # the echo subscribes first; then the sequence moves on
+    go.touch()
+    assert echo.wait(timeout=60) == 0
+    detection = yaml.safe_load(echo.log_path.read_text().split('---')[0])
+    centre = detection['bbox']['center']['position']
+    x, y, w, h = truth[1]
+    assert abs(centre['x'] - (x + w / 2)) < 0.5 * w and abs(centre['y'] - (y + h / 2)) < 0.5 * h, detection
+    stopped = cli.run(readme_command('ros2 service call /tracker_node/stop'))
+    assert stopped.returncode == 0 and 'success=True' in stopped.stdout, stopped.stdout + stopped.stderr
+    assert cli.interrupt(node) == 0
+    log = node.log_path.read_text()
+    assert 'loading the default model' in log and 'tracking stopped' in log
+
+
+def test_ros2_launch_ptz_sim_tracks_and_ctrl_c_stops_every_node(cli):
+    launch = cli.start(readme_command('ros2 launch siamtpn_ros ptz_sim.launch.py'), 'launch')
+    expected = {'/ptz_sim_node', '/tracker_node', '/ptz_controller_node'}
+    nodes = cli.until('ros2 node list', lambda r: expected <= set(r.stdout.split()), timeout=90)
+    assert expected <= set(nodes.stdout.split()), nodes.stdout + launch.log_path.read_text()[-2000:]
+    truth = yaml.safe_load(cli.run('ros2 topic echo --once /groundtruth', timeout=60).stdout.split('---')[0])
+    b = truth['bbox']
+    box = (b['center']['position']['x'] - b['size_x'] / 2, b['center']['position']['y'] - b['size_y'] / 2,
+           b['size_x'], b['size_y'])
+    taken = cli.until(_box_command(box), lambda r: 'Set parameter successful' in r.stdout, timeout=30)
+    assert 'Set parameter successful' in taken.stdout, taken.stderr
+    detection = _echo_detection(cli)
+    assert detection['bbox']['size_x'] > 0
+    assert cli.interrupt(launch, timeout=20) == 0
+    log = launch.log_path.read_text()
+    assert log.count('process has finished cleanly') == 3, log[-3000:]
+
+
+def test_ros2_launch_siamtpn_starts_both_nodes_and_stops_on_ctrl_c(cli):
+    launch = cli.start(readme_command('ros2 launch siamtpn_ros siamtpn.launch.py'), 'launch')
+    expected = {'/tracker_node', '/ptz_controller_node'}
+    nodes = cli.until('ros2 node list', lambda r: expected <= set(r.stdout.split()), timeout=90)
+    assert expected <= set(nodes.stdout.split()), nodes.stdout + launch.log_path.read_text()[-2000:]
+    assert cli.interrupt(launch, timeout=20) == 0
+    log = launch.log_path.read_text()
+    assert log.count('process has finished cleanly') == 2, log[-3000:]
+
+
+def test_the_readme_bag_session(cli, tmp_path):
+    from siamtpn_core.checkpoint import DEFAULT_MODEL
+    sequence = require(SEQUENCES / 'vot_bag', 'real evaluation sequence')
+    fill = {'SEQ_DIR': str(sequence), 'CKPT': str(DEFAULT_MODEL)}
+
+    def command(prefix: str) -> str:
+        text = readme_command(prefix)
+        for placeholder, value in fill.items():
+            text = text.replace(placeholder, value)
+        return re.sub(r'\s\[[^]]*\]', '', text)  # the optional arguments in brackets
+
+    made = cli.run(command('ros2 run siamtpn_ros seq2bag'), timeout=300)
+    assert made.returncode == 0, made.stderr
+    node = cli.start(command('ros2 run siamtpn_ros tracker_node --ros-args -p weights:=CKPT'), 'tracker_node')
+    replay = cli.run(command('ros2 run siamtpn_ros bag_replay'), timeout=600)
+    assert replay.returncode == 0, replay.stdout + replay.stderr + node.log_path.read_text()[-2000:]
+    assert cli.interrupt(node) == 0
+    evaluated = cli.run(command('ros2 run siamtpn_ros evaluate'), timeout=300)
+    assert evaluated.returncode == 0, evaluated.stderr
+    rows = json.loads((tmp_path / 'eval' / 'summary.json').read_text())
+    # every frame replayed and scored; the default model follows the bag for a good part of it
+    assert rows[0]['frames'] == 196 and rows[0]['auc'] > 0.2 and rows[0]['fps'] > 0, rows
+    assert (tmp_path / 'eval' / 'out_bag').is_dir() or list((tmp_path / 'eval').glob('*.png')), rows
