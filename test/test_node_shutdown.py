@@ -73,12 +73,14 @@ STATES = {'idle': _idle, 'tracking': _tracking, 'dropping_stale': _dropping_stal
           'after_malformed': _after_malformed, 'request_pending': _request_pending, 'mid_frame': _mid_frame}
 
 
+# SIGTERM in every state; SIGINT (Ctrl-C) where SIGTERM used to hang, and mid-frame.
+CASES = [(signal.SIGTERM, state) for state in sorted(STATES)] + \
+    [(signal.SIGINT, 'tracking'), (signal.SIGINT, 'mid_frame')]
+
+
 @pytest.mark.parametrize('repeat', range(REPEATS))
-@pytest.mark.parametrize('state', sorted(STATES))
-@pytest.mark.parametrize('signum', [signal.SIGTERM, signal.SIGINT], ids=['SIGTERM', 'SIGINT'])
+@pytest.mark.parametrize('signum, state', CASES, ids=[f'{s.name}-{state}' for s, state in CASES])
 def test_node_exits_promptly_with_code_zero(ros_env, project_checkpoint, signum, state, repeat):
-    if signum == signal.SIGINT and state not in ('tracking', 'mid_frame'):
-        pytest.skip('SIGINT is tried in the states SIGTERM used to hang in and mid-frame')
     node = TrackerUnderTest(ros_env, project_checkpoint, max_frame_age_ms=500.0)
     try:
         STATES[state](node)
