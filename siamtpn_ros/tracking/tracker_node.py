@@ -234,8 +234,8 @@ class TrackerNode(Node):
             msg, self._transport_ms = pending
             try:
                 self._track_frame(msg)
-            except (ValueError, SiamTPNError) as exc:
-                self.get_logger().warning(f'frame skipped: {exc}', throttle_duration_sec=THROTTLE_S)
+            except (ValueError, SiamTPNError) as exc:  # e.g. a payload that does not decode
+                self._refuse(f'frame refused: {exc}')
 
     def _apply_init(self, request: InitRequest) -> None:
         if request.box is None:
