@@ -205,8 +205,7 @@ class Tracker:
 def load_model(path: str) -> SiamTPN:
     """Build the network described by a checkpoint and load its weights with strict checks."""
     state, recorded = load_state_dict(path)
-    config = SiamTPNConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in recorded.items()}) \
-        if recorded else SiamTPNConfig()
+    config = SiamTPNConfig.from_record(recorded)
     model = SiamTPN(config)
     check_state_dict(model, state, path)
     model.load_state_dict(state)

@@ -38,6 +38,18 @@ def create_backend(name: str, model: SiamTPN, precision: str = 'fp32', template_
         return _fastest_backend(model, precision, template_size, search_size, threads)
     if precision == 'auto':
         precision = _FASTEST_PRECISION[name]
+    try:
+        return _build(name, model, precision, template_size, search_size, threads)
+    except KernelUnavailableError as error:
+        if name != 'amx':
+            raise
+        warnings.warn(f"backend 'amx' cannot run here ({error}); running 'openvino' instead", RuntimeWarning)
+    return _build('openvino', model, precision, template_size, search_size, threads)
+
+
+def _build(name: str, model: SiamTPN, precision: str, template_size: int, search_size: int,
+           threads: int) -> InferenceBackend:
+    """Exactly the named backend; KernelUnavailableError where the amx kernel cannot run."""
     if name == 'torch':
         return TorchBackend(model, template_size, search_size)
     if name == 'onnxruntime':
@@ -45,11 +57,7 @@ def create_backend(name: str, model: SiamTPN, precision: str = 'fp32', template_
         return OnnxRuntimeBackend(model, template_size, search_size, threads)
     if name == 'amx':
         from .amx_backend import AmxBackend
-        try:
-            return AmxBackend(model, template_size, search_size, threads)
-        except KernelUnavailableError as error:
-            warnings.warn(f"backend 'amx' cannot run here ({error}); running 'openvino' instead",
-                          RuntimeWarning)
+        return AmxBackend(model, template_size, search_size, threads)
     from .openvino_backend import OpenVinoBackend
     return OpenVinoBackend(model, template_size, search_size, threads, precision)
 
@@ -58,18 +66,11 @@ def _fastest_backend(model: SiamTPN, precision: str, template_size: int, search_
                      threads: int) -> InferenceBackend:
     reasons = []
     for name, candidate in AUTO_ORDER:
-        if precision != 'auto' and candidate != precision:
+        if precision not in ('auto', candidate):
             continue
-        if name == 'amx':
-            from ..kernels.amx_neck import amx_available
-            if not amx_available():
-                reasons.append('amx: this CPU has no AMX-BF16')
-                continue
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter('error', RuntimeWarning)  # a fallback inside amx is a failure here
-                return create_backend(name, model, candidate, template_size, search_size, threads)
-        except (SiamTPNError, RuntimeWarning, RuntimeError, OSError) as error:
+            return _build(name, model, candidate, template_size, search_size, threads)
+        except (SiamTPNError, RuntimeError, OSError) as error:  # KernelUnavailableError is a SiamTPNError
             reasons.append(f'{name} {candidate}: {error}')
     raise SiamTPNError('no backend runs here: ' + '; '.join(reasons))
 

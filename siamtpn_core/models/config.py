@@ -1,6 +1,6 @@
 """Plain configuration of the SiamTPN network."""
 from dataclasses import dataclass, field
-from typing import Dict, Tuple
+from typing import Any, Dict, Mapping, Tuple
 
 
 @dataclass(frozen=True)
@@ -20,6 +20,11 @@ class SiamTPNConfig:
     search_size: int = 320
     stride: int = 16
     unused_blocks: Tuple[str, ...] = field(default=('block_l4_2', 'block_l4_3'))
+
+    @classmethod
+    def from_record(cls, recorded: Mapping[str, Any]) -> 'SiamTPNConfig':
+        """Rebuild a configuration saved with a checkpoint (lists back to tuples); empty: the defaults."""
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in recorded.items()})
 
     def feature_size(self, input_size: int) -> int:
         """Side of the P4 map (stride 16) for an input crop of `input_size` pixels."""

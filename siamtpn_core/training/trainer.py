@@ -275,8 +275,7 @@ def export_model(checkpoint: str, path: str, calibration: Optional[PairDataset] 
     state = torch.load(checkpoint, map_location='cpu', weights_only=True)
     weights, extra = state['net'], {}
     if calibration is not None:
-        model = SiamTPN(SiamTPNConfig(**{k: tuple(v) if isinstance(v, list) else v
-                                         for k, v in state['siamtpn_config'].items()}))
+        model = SiamTPN(SiamTPNConfig.from_record(state['siamtpn_config']))
         model.load_state_dict(weights)
         extra['batchnorm_pairs'] = recalibrate_batchnorm(model, calibration)
         weights = model.state_dict()
