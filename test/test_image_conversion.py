@@ -1,15 +1,14 @@
 """Image message fields to RGB without cv_bridge: every encoding, padding, byte order, bad input."""
 import struct
 import time
-import zlib
 
 import cv2
 import numpy as np
 import pytest
 
 from siamtpn_ros.tracking.image_conversion import (compressed_size, compressed_to_rgb, image_to_rgb,
-                                                   ImageConversionError, PNG_SIGNATURE)
-from tracker_harness import encode
+                                                   ImageConversionError)
+from tracker_harness import encode, png_declaring
 
 RGB = np.random.default_rng(4).integers(0, 256, (24, 32, 3), dtype=np.uint8)
 RGB = cv2.GaussianBlur(RGB, (5, 5), 0)  # smooth content, so 4:2:2 chroma subsampling loses little
@@ -70,15 +69,6 @@ def test_compressed_png_and_garbage() -> None:
         compressed_to_rgb('jpeg', b'not an image')
 
 
-def _png_declaring(width: int, height: int) -> bytes:
-    """A small, valid PNG whose header declares width x height (a decompression bomb when large)."""
-    def chunk(kind: bytes, body: bytes) -> bytes:
-        return struct.pack('>I', len(body)) + kind + body + struct.pack('>I', zlib.crc32(kind + body))
-    rows = zlib.compress(b'\0' * (width * 3 + 1) * 64, 9)  # 64 rows of zeros
-    header = struct.pack('>IIBBBBB', width, height, 8, 2, 0, 0, 0)
-    return PNG_SIGNATURE + chunk(b'IHDR', header) + chunk(b'IDAT', rows) + chunk(b'IEND', b'')
-
-
 def _jpeg(**flags) -> bytes:
     params = [cv2.IMWRITE_JPEG_PROGRESSIVE, 1] if flags.get('progressive') else []
     return cv2.imencode('.jpg', cv2.cvtColor(RGB, cv2.COLOR_RGB2BGR), params)[1].tobytes()
@@ -92,7 +82,7 @@ def test_compressed_size_is_read_from_the_header(data) -> None:
 
 
 def test_decompression_bomb_is_refused_before_decoding() -> None:
-    bomb = _png_declaring(20000, 20000)
+    bomb = png_declaring(20000, 20000)
     assert len(bomb) < 200_000 and compressed_size(bomb) == (20000, 20000)
     start = time.perf_counter()
     with pytest.raises(ImageConversionError, match='above max_image_pixels'):

@@ -9,7 +9,7 @@ from sensor_msgs.msg import CompressedImage, Image
 
 from ros_harness import moving_square_sequence
 from siamtpn_core import Tracker
-from tracker_harness import encode, expected_centre_size, TrackerUnderTest
+from tracker_harness import encode, expected_centre_size, png_declaring, TrackerUnderTest
 
 FRAMES, BOXES = moving_square_sequence(6)
 FUZZ_MESSAGES = 10_000
@@ -111,24 +111,13 @@ def _jpeg(rgb: np.ndarray) -> bytes:
     return cv2.imencode('.jpg', cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))[1].tobytes()
 
 
-def _huge_png() -> bytes:
-    import struct
-    import zlib
-
-    def chunk(kind: bytes, body: bytes) -> bytes:
-        return struct.pack('>I', len(body)) + kind + body + struct.pack('>I', zlib.crc32(kind + body))
-    header = struct.pack('>IIBBBBB', 20000, 20000, 8, 2, 0, 0, 0)
-    rows = zlib.compress(b'\0' * (20000 * 3 + 1) * 32, 9)
-    return b'\x89PNG\r\n\x1a\n' + chunk(b'IHDR', header) + chunk(b'IDAT', rows) + chunk(b'IEND', b'')
-
-
 def test_hostile_compressed_payloads_are_refused_without_decoding(ros_env, project_checkpoint):
     node = TrackerUnderTest(ros_env, project_checkpoint, compressed=True)
     try:
         before = _rss_mib(node.process.pid)
         good = _jpeg(FRAMES[0])
-        hostile = [_huge_png(), b'', good[:len(good) // 2], bytes(np.random.default_rng(1).integers(
-            0, 256, 4000, dtype=np.uint8)), _png(FRAMES[0])[:-12]]
+        noise = bytes(np.random.default_rng(1).integers(0, 256, 4000, dtype=np.uint8))
+        hostile = [png_declaring(20000, 20000), b'', good[:len(good) // 2], noise, _png(FRAMES[0])[:-12]]
         for data in hostile * 3:
             node.publish(CompressedImage(format='jpeg', data=data), wait_timing=False)
         assert node.process.poll() is None
@@ -170,7 +159,7 @@ def _fuzzed(rng: np.random.Generator, valid: list) -> bytes:
 def _compressed_valid() -> list:
     small = cv2.resize(FRAMES[0], (160, 120))
     return [serialize_message(CompressedImage(format=f, data=d))
-            for f, d in (('jpeg', _jpeg(small)), ('png', _png(small)), ('png', _huge_png()))]
+            for f, d in (('jpeg', _jpeg(small)), ('png', _png(small)), ('png', png_declaring(20000, 20000)))]
 
 
 @pytest.mark.parametrize('compressed', [False, True], ids=['image', 'compressed'])

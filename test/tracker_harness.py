@@ -1,7 +1,9 @@
 """A tracker_node under test, fed one frame at a time over DDS, and image message builders."""
 import os
+import struct
 import tempfile
 import time
+import zlib
 
 import cv2
 import numpy as np
@@ -46,6 +48,15 @@ def encode(rgb: np.ndarray, encoding: str, pad: int = 0) -> Image:
     padded = np.zeros((height, rows.shape[1] + pad), np.uint8)
     padded[:, :rows.shape[1]] = rows
     return Image(height=height, width=width, encoding=encoding, step=padded.shape[1], data=padded.tobytes())
+
+
+def png_declaring(width: int, height: int) -> bytes:
+    """A small, valid PNG whose header declares width x height (a decompression bomb when large)."""
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return struct.pack('>I', len(body)) + kind + body + struct.pack('>I', zlib.crc32(kind + body))
+    rows = zlib.compress(b'\0' * (width * 3 + 1) * 64, 9)  # 64 rows of zeros
+    header = struct.pack('>IIBBBBB', width, height, 8, 2, 0, 0, 0)
+    return b'\x89PNG\r\n\x1a\n' + chunk(b'IHDR', header) + chunk(b'IDAT', rows) + chunk(b'IEND', b'')
 
 
 def as_rgb_seen_by_node(rgb: np.ndarray, encoding: str) -> np.ndarray:
