@@ -9,7 +9,7 @@ import os
 import pathlib
 import pickle
 import zipfile
-from typing import Any, Dict, Mapping, Tuple
+from typing import Any, Dict, Mapping, Sequence, Tuple
 
 import torch
 
@@ -117,14 +117,21 @@ def check_state_dict(model: torch.nn.Module, state: Mapping[str, torch.Tensor], 
     unexpected = sorted(set(state) - set(expected))
     misshaped = sorted(f'{k}: checkpoint {tuple(state[k].shape)} vs model {tuple(v.shape)}'
                        for k, v in expected.items() if k in state and tuple(state[k].shape) != tuple(v.shape))
-    if not (missing or unexpected or misshaped):
-        return
-    lines = [f'{path or "checkpoint"} does not fit the SiamTPN network:']
-    for title, keys in (('missing', missing), ('unexpected', unexpected), ('mis-shaped', misshaped)):
+    if missing or unexpected or misshaped:
+        groups = {'missing': missing, 'unexpected': unexpected, 'mis-shaped': misshaped}
+        raise mismatch_error(f'{path or "checkpoint"} does not fit the SiamTPN network:', groups, 'keys', 12)
+
+
+def mismatch_error(headline: str, groups: Mapping[str, Sequence[str]], noun: str,
+                   shown: int) -> CheckpointError:
+    """Build a CheckpointError: the headline, then each non-empty group's count and first `shown` names."""
+    lines = [headline]
+    for title, keys in groups.items():
         if keys:
-            shown = ', '.join(keys[:12]) + (f' ... (+{len(keys) - 12} more)' if len(keys) > 12 else '')
-            lines.append(f'  {len(keys)} {title} keys: {shown}')
-    raise CheckpointError('\n'.join(lines))
+            more = f' ... (+{len(keys) - shown} more)' if len(keys) > shown else ''
+            names = ', '.join(keys[:shown]) + more
+            lines.append(f'  {len(keys)} {title} {noun}: {names}')
+    return CheckpointError('\n'.join(lines))
 
 
 def save_checkpoint(path: str, state_dict: Mapping[str, torch.Tensor], config: Mapping[str, Any],

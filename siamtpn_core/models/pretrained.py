@@ -11,11 +11,13 @@ from typing import Any, Dict, Mapping, Tuple
 import torch
 from torch import nn
 
+from ..checkpoint import mismatch_error
 from ..errors import CheckpointError
 
 # Counters BatchNorm keeps for its momentum; they carry no weights, and some exporters drop them.
 _COUNTER_SUFFIX = 'num_batches_tracked'
-_PREFIXES = ('backbone.body.', 'backbone.')  # ours and the official SiamTPN, then NanoDet
+# (prefix, layout): ours and the official SiamTPN, then NanoDet; torchvision has none
+_PREFIXES = (('backbone.body.', 'siamtpn'), ('backbone.', 'nanodet'))
 
 
 @dataclass(frozen=True)
@@ -53,13 +55,12 @@ def _read_tensors(path: str) -> Dict[str, torch.Tensor]:
     return tensors
 
 
-def _backbone_view(tensors: Mapping[str, torch.Tensor]) -> Tuple[Dict[str, torch.Tensor], str]:
-    """Rename the ShuffleNetV2 tensors to our names; return them and the layout they came in."""
-    for prefix in _PREFIXES:
+def _layout(tensors: Mapping[str, torch.Tensor]) -> Tuple[str, str]:
+    """Name the layout of a file's tensors and the prefix its ShuffleNetV2 names carry."""
+    for prefix, layout in _PREFIXES:
         if any(key.startswith(prefix) for key in tensors):
-            layout = 'nanodet' if prefix == 'backbone.' else 'siamtpn'
-            return {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}, layout
-    return dict(tensors), 'torchvision'
+            return layout, prefix
+    return 'torchvision', ''
 
 
 def load_backbone_weights(body: nn.Module, path: str) -> BackboneLoadReport:
@@ -70,24 +71,20 @@ def load_backbone_weights(body: nn.Module, path: str) -> BackboneLoadReport:
     """
     path = os.fspath(path)
     tensors = _read_tensors(path)
-    view, layout = _backbone_view(tensors)
+    layout, prefix = _layout(tensors)
+    view = {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
     expected = {k: v for k, v in body.state_dict().items() if not k.endswith(_COUNTER_SUFFIX)}
     missing = sorted(k for k in expected if k not in view)
     misshaped = sorted(f'{k}: file {tuple(view[k].shape)} vs backbone {tuple(v.shape)}'
                        for k, v in expected.items() if k in view and view[k].shape != v.shape)
     if missing or misshaped:
-        lines = [f'{path} ({layout} layout) does not fit this ShuffleNetV2 backbone '
-                 f'(stage widths {_stage_widths(body)}):']
-        for title, keys in (('missing', missing), ('mis-shaped', misshaped)):
-            if keys:
-                shown = ', '.join(keys[:6]) + (f' ... (+{len(keys) - 6} more)' if len(keys) > 6 else '')
-                lines.append(f'  {len(keys)} {title} tensors: {shown}')
-        raise CheckpointError('\n'.join(lines))
+        raise mismatch_error(f'{path} ({layout} layout) does not fit this ShuffleNetV2 backbone '
+                             f'(stage widths {_stage_widths(body)}):',
+                             {'missing': missing, 'mis-shaped': misshaped}, 'tensors', 6)
     counters = {k: view[k] for k in body.state_dict() if k.endswith(_COUNTER_SUFFIX) and k in view}
     taken = {**{k: view[k].to(v.dtype) for k, v in expected.items()}, **counters}
     body.load_state_dict(taken, strict=False)
     used = set(taken)
-    prefix = {'nanodet': 'backbone.', 'siamtpn': 'backbone.body.', 'torchvision': ''}[layout]
     # Counters of BatchNorms that are frozen here have no place to go and need none.
     ignored = tuple(sorted(k for k in tensors if not k.endswith(_COUNTER_SUFFIX)
                            and (not k.startswith(prefix) or k[len(prefix):] not in used)))
