@@ -51,7 +51,7 @@ def encode(rgb: np.ndarray, encoding: str, pad: int = 0) -> Image:
 
 
 def png_declaring(width: int, height: int) -> bytes:
-    """A small, valid PNG whose header declares width x height (a decompression bomb when large)."""
+    """Build a small, valid PNG whose header declares width x height (a bomb when large)."""
     def chunk(kind: bytes, body: bytes) -> bytes:
         return struct.pack('>I', len(body)) + kind + body + struct.pack('>I', zlib.crc32(kind + body))
     rows = zlib.compress(b'\0' * (width * 3 + 1) * 64, 9)  # 64 rows of zeros
