@@ -30,6 +30,10 @@
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
+  <!-- the node tests: nodes started by launch_pytest fixtures, as `colcon test` runs them -->
+  <test_depend>launch_pytest</test_depend>
+  <test_depend>launch_ros</test_depend>
+  <test_depend>rosgraph_msgs</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -4,6 +4,7 @@ import pathlib
 import sys
 
 import pytest
+from _pytest import fixtures as _pytest_fixtures
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 SHARED = ROOT.parent / 'shared'
@@ -13,6 +14,22 @@ VENV = pathlib.Path(sys.prefix)
 EXECUTABLES = VENV / 'lib' / 'siamtpn_ros'
 # One DDS domain per test session, so parallel sessions on one machine never hear each other.
 DOMAIN_ID = str(10 + os.getpid() % 90)
+
+
+def _let_launch_pytest_read_fixture_scopes() -> None:
+    """Give pytest >= 8.4's fixture objects the `_pytestfixturefunction` that launch_pytest reads.
+
+    launch_pytest (Jazzy) finds a launch fixture's scope in `_pytestfixturefunction`, which pytest 8.4
+    replaced by fixture objects (ros2/launch#947, fixed upstream by ros2/launch#949). The older pytest
+    of a stock Jazzy install has the attribute and is left alone; a launch_pytest with the fix reads
+    the same marker either way.
+    """
+    definition = getattr(_pytest_fixtures, 'FixtureFunctionDefinition', None)
+    if definition is not None and not hasattr(definition, '_pytestfixturefunction'):
+        definition._pytestfixturefunction = property(_pytest_fixtures.getfixturemarker)
+
+
+_let_launch_pytest_read_fixture_scopes()
 
 
 def require(path: pathlib.Path, what: str) -> pathlib.Path:
@@ -44,18 +61,32 @@ def project_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path
 
 
 @pytest.fixture(scope='session')
-def ros_env() -> dict:
-    """Environment for processes that start DDS: own domain, loopback only, the project's profile."""
+def ros_env(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """Environment for processes that start DDS: own domain, loopback only, the project's profile.
+
+    ROS_HOME is a scratch folder: launch and the nodes write their logs below it, not in ~/.ros.
+    """
     env = dict(os.environ)
     env.update(ROS_DOMAIN_ID=DOMAIN_ID, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                FASTRTPS_DEFAULT_PROFILES_FILE=str(ROOT / 'config' / 'fastdds_profile.xml'),
-               PYTHONUNBUFFERED='1')
+               PYTHONUNBUFFERED='1', ROS_HOME=str(tmp_path_factory.mktemp('ros_home')))
     env.pop('ROS_LOCALHOST_ONLY', None)
     return env
 
 
 @pytest.fixture(autouse=True, scope='session')
 def _isolate_this_process(ros_env: dict) -> None:
-    """Give the test process itself the same isolated DDS settings as its children."""
-    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'FASTRTPS_DEFAULT_PROFILES_FILE'):
+    """Give the test process itself the same isolated DDS settings as its children.
+
+    launch_ros finds the package's executables through the ament index: where the package is installed
+    into this Python's prefix (the project's venv), that prefix joins AMENT_PREFIX_PATH (a sourced
+    install, as under `colcon test`, has it already).
+    """
+    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'FASTRTPS_DEFAULT_PROFILES_FILE',
+                'ROS_HOME'):
         os.environ[key] = ros_env[key]
+    os.environ.pop('ROS_LOCALHOST_ONLY', None)
+    prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    marker = VENV / 'share' / 'ament_index' / 'resource_index' / 'packages' / 'siamtpn_ros'
+    if marker.is_file() and str(VENV) not in prefixes:
+        os.environ['AMENT_PREFIX_PATH'] = os.pathsep.join([str(VENV), *prefixes])

@@ -1,12 +1,8 @@
-"""The PTZ control law alone, then ptz_controller_node over DDS."""
+"""The PTZ control law alone (ptz_controller_node over DDS: test_ptz_controller_node.py)."""
 import math
 
 import pytest
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import JointState
-from vision_msgs.msg import Detection2D
 
-from ros_harness import Client, start_node, stop_node
 from siamtpn_ros.ptz.ptz_control import (angular_errors, AxisController, AxisGains, CommandHistory,
                                          intrinsics_from_fov, TargetRateEstimator, ZoomController, zoom_rate,
                                          ZoomGains)
@@ -100,80 +96,3 @@ def test_feedforward_is_added_before_the_limits() -> None:
 def test_bad_gains_are_reported() -> None:
     assert AxisGains(kp=-1.0).problems() and AxisGains(max_rate=0.0).problems()
     assert ZoomGains(target_fraction=1.5).problems() and not ZoomGains().problems()
-
-
-def detection_at(u: float, v: float, node) -> Detection2D:
-    msg = Detection2D()
-    msg.header.stamp = node.get_clock().now().to_msg()
-    msg.bbox.center.position.x, msg.bbox.center.position.y = float(u), float(v)
-    msg.bbox.size_x, msg.bbox.size_y = 100.0, 100.0
-    return msg
-
-
-@pytest.fixture(scope='module')
-def controller(ros_env):
-    process = start_node('ptz_controller_node', ros_env, {'timeout_s': 0.3, 'rate_hz': 20.0},
-                         remaps=['detection:=/ptz_test/detection'])
-    client = Client('ptz_test_client')
-    commands = []
-    reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
-    client.node.create_subscription(JointState, '/ptz_controller_node/cmd', commands.append, reliable)
-    publisher = client.node.create_publisher(Detection2D, '/ptz_test/detection', reliable)
-    assert client.spin_until(lambda: publisher.get_subscription_count() > 0, 60), stop_node(process)
-    yield client, publisher, commands
-    client.close()
-    stop_node(process)
-
-
-@pytest.mark.parametrize('u, v, pan_sign, tilt_sign', [(1100, 360, -1, 0), (200, 360, 1, 0),
-                                                       (640, 650, 0, 1), (640, 60, 0, -1)])
-def test_node_command_signs_follow_rep103(controller, u, v, pan_sign, tilt_sign):
-    client, publisher, commands = controller
-    client.spin_for(0.6)
-    commands.clear()
-    for _ in range(10):
-        publisher.publish(detection_at(u, v, client.node))
-        client.spin_for(0.05)
-    active = [c for c in commands if any(c.velocity)]
-    assert active, 'no command while detections arrive'
-    pan, tilt, _ = active[-1].velocity
-    assert list(active[-1].name) == ['pan_joint', 'tilt_joint', 'zoom_joint']
-    assert (pan > 0) - (pan < 0) == pan_sign and (tilt > 0) - (tilt < 0) == tilt_sign
-    assert all(abs(c.velocity[0]) <= 1.5 and abs(c.velocity[1]) <= 1.5 for c in commands)
-
-
-def test_node_stops_within_timeout_then_is_silent(controller):
-    client, publisher, commands = controller
-    for _ in range(10):
-        publisher.publish(detection_at(1000, 500, client.node))
-        client.spin_for(0.05)
-    commands.clear()
-    client.spin_for(1.5)
-    assert commands, 'no zero command after detections stopped'
-    assert list(commands[-1].velocity) == [0.0, 0.0, 0.0]
-    assert len(commands) <= 0.3 * 20 + 2, f'{len(commands)} commands after the stop: not silent'
-    zeros = [c for c in commands if not any(c.velocity)]
-    assert len(zeros) == 1
-
-
-def test_node_ignores_stale_detections(controller):
-    client, publisher, commands = controller
-    client.spin_for(0.6)
-    commands.clear()
-    for _ in range(10):
-        stale = detection_at(1100, 600, client.node)
-        stale.header.stamp.sec -= 1  # a second old, timeout_s is 0.3
-        publisher.publish(stale)
-        client.spin_for(0.05)
-    assert not [c for c in commands if any(c.velocity)], 'acted on a detection older than timeout_s'
-
-
-def test_node_refuses_bad_parameters(controller):
-    client, _, _ = controller
-    result = client.set_parameters('ptz_controller_node', {'max_rate': -1.0})[0]
-    assert not result.successful and 'max_rate' in result.reason
-    result = client.set_parameters('ptz_controller_node', {'kp': 'fast'})[0]
-    assert not result.successful
-    result = client.set_parameters('ptz_controller_node', {'feedforward': 3.0})[0]
-    assert not result.successful and 'feedforward' in result.reason
-    assert client.set_parameters('ptz_controller_node', {'kp': 1.5})[0].successful

@@ -1,4 +1,4 @@
-"""tracker_node as a running process over DDS, one node for the module: boxes equal siamtpn_core's."""
+"""tracker_node launched once for the module (launch_pytest), driven over DDS: boxes equal siamtpn_core's."""
 import time
 
 import cv2
@@ -8,11 +8,21 @@ from sensor_msgs.msg import Image
 from std_srvs.srv import Trigger
 from vision_msgs.msg import Detection2D
 
+import launch_helpers  # first: it skips the module where launch_pytest is not installed
+import launch_pytest
 from ros_harness import moving_square_sequence
 from siamtpn_core import Tracker
-from tracker_harness import as_rgb_seen_by_node, encode, expected_centre_size, TrackerUnderTest
+from tracker_harness import as_rgb_seen_by_node, encode, expected_centre_size
 
 FRAMES, BOXES = moving_square_sequence(8)
+
+
+@launch_pytest.fixture(scope='module')
+def tracker_launch(ros_env, project_checkpoint):
+    return launch_helpers.isolated(ros_env, launch_helpers.tracker(project_checkpoint))
+
+
+pytestmark = pytest.mark.launch(fixture=tracker_launch)
 
 
 @pytest.mark.parametrize('encoding, pad', [('bgr8', 0), ('rgb8', 0), ('mono8', 0), ('rgba8', 0),
@@ -43,11 +53,15 @@ def test_raw_encodings_give_core_boxes_bit_identical(ros_env, project_checkpoint
 
 
 @pytest.fixture(scope='module')
-def shared_node(ros_env, project_checkpoint):
-    node = TrackerUnderTest(ros_env, project_checkpoint)
+def shared_node(tracker_launch, event_loop):
+    node = launch_helpers.while_launch_runs(event_loop, launch_helpers.LaunchedTracker, tracker_launch[1])
     yield node
-    output = node.close()
-    assert node.process.returncode == 0, output
+    node.close()
+
+
+@pytest.mark.launch(fixture=tracker_launch, shutdown=True)
+def test_node_exits_with_code_zero_on_sigint(tracker_launch):
+    tracker_launch[1].assert_stopped_on_sigint()
 
 
 def test_each_new_target_gets_a_new_id(shared_node):
@@ -97,7 +111,7 @@ def test_malformed_frames_are_survived_and_tracking_goes_on(shared_node, project
     small = encode(cv2.resize(FRAMES[1], (160, 120)), 'rgb8')
     for bad in (short, empty, unknown):
         node.publish(bad, wait_timing=False)
-        assert node.process.poll() is None
+        assert node.launched.running()
     count = len(node.detections)
     node.publish(good)
     assert len(node.detections) == count + 1

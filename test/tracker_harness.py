@@ -4,6 +4,7 @@ import struct
 import tempfile
 import time
 import zlib
+from typing import Callable, Optional
 
 import cv2
 import numpy as np
@@ -70,19 +71,20 @@ def as_rgb_seen_by_node(rgb: np.ndarray, encoding: str) -> np.ndarray:
     return rgb
 
 
-class TrackerUnderTest:
-    """A running tracker_node and a client that feeds it frames one at a time (lockstep)."""
+def tracker_parameters(weights, **parameters) -> dict:
+    """Return the parameters the tracker tests start tracker_node with; `weights` None: the default model."""
+    # torch: the exact reference the tests compare boxes with (the node's default is the fastest)
+    return {'backend': 'torch', 'image_reliability': 'reliable', 'score_threshold': 0.0,
+            'max_frame_age_ms': 0.0,
+            **({} if weights is None else {'weights': str(weights)}), **parameters}
 
-    def __init__(self, env: dict, weights, **parameters) -> None:
-        """`weights` None starts the node without the parameter (on the default model)."""
-        # torch: the exact reference the tests compare boxes with (the node's default is the fastest)
-        params = {'backend': 'torch', 'image_reliability': 'reliable', 'score_threshold': 0.0,
-                  'max_frame_age_ms': 0.0,
-                  **({} if weights is None else {'weights': str(weights)}), **parameters}
-        log = tempfile.NamedTemporaryFile(prefix='tracker_node_', suffix='.log', delete=False)
-        log.close()
-        self.process = start_node('tracker_node', env, params, remaps=['image:=/test/image'],
-                                  log_path=log.name)
+
+class TrackerClient:
+    """A client that feeds a running tracker_node (images on /test/image) one frame at a time (lockstep)."""
+
+    def __init__(self, output: Optional[Callable[[], str]] = None) -> None:
+        """`output`, if given, returns what the node has written so far (for failures and `close`)."""
+        self._output = output or (lambda: '')
         self.client = Client('tracker_test_client')
         node = self.client.node
         self.detections, self.timings = [], []
@@ -134,6 +136,24 @@ class TrackerUnderTest:
         return (det.bbox.center.position.x, det.bbox.center.position.y, det.bbox.size_x, det.bbox.size_y)
 
     def close(self) -> str:
+        """Close the client; return the node's output so far."""
+        self.client.close()
+        return self._output()
+
+
+class TrackerUnderTest(TrackerClient):
+    """A tracker_node the harness starts as a process of its own (`start_node`), and its client."""
+
+    def __init__(self, env: dict, weights, **parameters) -> None:
+        """`weights` None starts the node without the parameter (on the default model)."""
+        log = tempfile.NamedTemporaryFile(prefix='tracker_node_', suffix='.log', delete=False)
+        log.close()
+        self.process = start_node('tracker_node', env, tracker_parameters(weights, **parameters),
+                                  remaps=['image:=/test/image'], log_path=log.name)
+        super().__init__()
+
+    def close(self) -> str:
+        """Close the client, stop the node as Ctrl-C would; return its output."""
         self.client.close()
         try:
             return stop_node(self.process)

@@ -1,0 +1,104 @@
+"""ptz_controller_node launched for the module (launch_pytest), over DDS: signs, timeout, refusals."""
+import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from vision_msgs.msg import Detection2D
+
+import launch_helpers  # first: it skips the module where launch_pytest is not installed
+import launch_pytest
+from ros_harness import Client
+
+
+def detection_at(u: float, v: float, node) -> Detection2D:
+    msg = Detection2D()
+    msg.header.stamp = node.get_clock().now().to_msg()
+    msg.bbox.center.position.x, msg.bbox.center.position.y = float(u), float(v)
+    msg.bbox.size_x, msg.bbox.size_y = 100.0, 100.0
+    return msg
+
+
+@launch_pytest.fixture(scope='module')
+def controller_launch(ros_env):
+    node = launch_helpers.LaunchedNode('ptz_controller_node', {'timeout_s': 0.3, 'rate_hz': 20.0},
+                                       remaps=[('detection', '/ptz_test/detection')])
+    return launch_helpers.isolated(ros_env, node)
+
+
+pytestmark = pytest.mark.launch(fixture=controller_launch)
+
+
+def _connected_client(node: launch_helpers.LaunchedNode):
+    client = Client('ptz_test_client')
+    commands = []
+    reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+    client.node.create_subscription(JointState, '/ptz_controller_node/cmd', commands.append, reliable)
+    publisher = client.node.create_publisher(Detection2D, '/ptz_test/detection', reliable)
+    assert client.spin_until(lambda: publisher.get_subscription_count() > 0, 60), node.output()
+    return client, publisher, commands
+
+
+@pytest.fixture(scope='module')
+def controller(controller_launch, event_loop):
+    client, publisher, commands = launch_helpers.while_launch_runs(event_loop, _connected_client,
+                                                                   controller_launch[1])
+    yield client, publisher, commands
+    client.close()
+
+
+@pytest.mark.launch(fixture=controller_launch, shutdown=True)
+def test_node_exits_with_code_zero_on_sigint(controller_launch):
+    controller_launch[1].assert_stopped_on_sigint()
+
+
+@pytest.mark.parametrize('u, v, pan_sign, tilt_sign', [(1100, 360, -1, 0), (200, 360, 1, 0),
+                                                       (640, 650, 0, 1), (640, 60, 0, -1)])
+def test_node_command_signs_follow_rep103(controller, u, v, pan_sign, tilt_sign):
+    client, publisher, commands = controller
+    client.spin_for(0.6)
+    commands.clear()
+    for _ in range(10):
+        publisher.publish(detection_at(u, v, client.node))
+        client.spin_for(0.05)
+    active = [c for c in commands if any(c.velocity)]
+    assert active, 'no command while detections arrive'
+    pan, tilt, _ = active[-1].velocity
+    assert list(active[-1].name) == ['pan_joint', 'tilt_joint', 'zoom_joint']
+    assert (pan > 0) - (pan < 0) == pan_sign and (tilt > 0) - (tilt < 0) == tilt_sign
+    assert all(abs(c.velocity[0]) <= 1.5 and abs(c.velocity[1]) <= 1.5 for c in commands)
+
+
+def test_node_stops_within_timeout_then_is_silent(controller):
+    client, publisher, commands = controller
+    for _ in range(10):
+        publisher.publish(detection_at(1000, 500, client.node))
+        client.spin_for(0.05)
+    commands.clear()
+    client.spin_for(1.5)
+    assert commands, 'no zero command after detections stopped'
+    assert list(commands[-1].velocity) == [0.0, 0.0, 0.0]
+    assert len(commands) <= 0.3 * 20 + 2, f'{len(commands)} commands after the stop: not silent'
+    zeros = [c for c in commands if not any(c.velocity)]
+    assert len(zeros) == 1
+
+
+def test_node_ignores_stale_detections(controller):
+    client, publisher, commands = controller
+    client.spin_for(0.6)
+    commands.clear()
+    for _ in range(10):
+        stale = detection_at(1100, 600, client.node)
+        stale.header.stamp.sec -= 1  # a second old, timeout_s is 0.3
+        publisher.publish(stale)
+        client.spin_for(0.05)
+    assert not [c for c in commands if any(c.velocity)], 'acted on a detection older than timeout_s'
+
+
+def test_node_refuses_bad_parameters(controller):
+    client, _, _ = controller
+    result = client.set_parameters('ptz_controller_node', {'max_rate': -1.0})[0]
+    assert not result.successful and 'max_rate' in result.reason
+    result = client.set_parameters('ptz_controller_node', {'kp': 'fast'})[0]
+    assert not result.successful
+    result = client.set_parameters('ptz_controller_node', {'feedforward': 3.0})[0]
+    assert not result.successful and 'feedforward' in result.reason
+    assert client.set_parameters('ptz_controller_node', {'kp': 1.5})[0].successful
