@@ -5,16 +5,33 @@ box fed back as the detection, so the control loop is judged apart from the netw
 centring error and commands per run, and prints a table.
 
     .venv/bin/python scripts/ptz_closed_loop.py [--seconds 30] [--output output/ptz_closed_loop]
+
+With --sequences, the loop runs instead on the digital PTZ camera over each recorded sequence there
+that is large enough for the window (../shared/data/sequences by default): once with the ground truth
+as the detection (the controller alone) and once with tracker_node in the loop (the whole system).
+It reports the centring error, the share of frames with the target inside the window and the zoom,
+writes one plot per sequence and prints the table as Markdown.
+
+    .venv/bin/python scripts/ptz_closed_loop.py --sequences [DIR] [--only uav_boat1] [--seconds 30]
 """
 import argparse
 import json
 import os
+import pathlib
 import sys
+from typing import Dict, List
 
 from siamtpn_ros.ptz.closed_loop import centring_metrics, plot_closed_loop, run_oracle_loop
 from siamtpn_ros.common.launching import isolated_ros_environment
+from siamtpn_ros.ptz.ptz_scene import CameraModel
+from siamtpn_ros.ptz.sequence_loop import (DETECTORS, plot_sequence_runs, recorded_frames, run_sequence_loop,
+                                           sequence_metrics, sim_parameters)
+from siamtpn_ros.ptz.video_sources import open_source
+from siamtpn_ros.ptz.video_world import VideoWorld
 
 RUNS = {'slow': 1.0, 'fast': 2.5}
+SHARED_SEQUENCES = pathlib.Path(__file__).resolve().parent.parent.parent / 'shared' / 'data' / 'sequences'
+CAMERA = CameraModel(640, 360, 60.0)
 
 
 def main() -> int:
@@ -24,9 +41,16 @@ def main() -> int:
     parser.add_argument('--seconds', type=float, default=30.0, help='length of each run')
     parser.add_argument('--output', default='output/ptz_closed_loop')
     parser.add_argument('--seed', type=int, default=3)
+    parser.add_argument('--sequences', nargs='?', const=str(SHARED_SEQUENCES), metavar='DIR',
+                        help='run on the recordings in DIR instead (default: ../shared/data/sequences)')
+    parser.add_argument('--only', nargs='+', metavar='NAME', help='with --sequences: just these')
+    parser.add_argument('--fps', type=float, default=10.0, help='with --sequences: their frame rate')
+    parser.add_argument('--detectors', nargs='+', choices=DETECTORS, default=list(DETECTORS))
     args = parser.parse_args()
     env = isolated_ros_environment()
     os.makedirs(args.output, exist_ok=True)
+    if args.sequences:
+        return run_sequences(args, env)
     report = {}
     for name, speed in RUNS.items():
         print(f'[closed loop] {name} target (speed x{speed}), {args.seconds:.0f} s ...', flush=True)
@@ -45,6 +69,69 @@ def main() -> int:
     with open(os.path.join(args.output, 'metrics.json'), 'w') as handle:
         json.dump(report, handle, indent=2)
     return 0
+
+
+def windowed_sequences(root: str, only: List[str]) -> Dict[str, VideoWorld]:
+    """Open the sequences under `root` whose frames hold the window at zoom 1 without upscaling it."""
+    folders = sorted(p for p in pathlib.Path(root).iterdir() if (p / 'groundtruth.txt').is_file())
+    worlds = {}
+    for folder in folders:
+        if only and folder.name not in only:
+            continue
+        try:
+            world = VideoWorld(open_source(str(folder)), CAMERA)
+        except ValueError as exc:  # SequenceError, or a window that does not fit the frame
+            print(f'  {folder.name}: skipped ({exc})')
+            continue
+        if world.geometry.scale(1.0) > 1.0:
+            width, height = world.source.frame_size
+            print(f'  {folder.name}: skipped, {width}x{height} is too small for a {CAMERA.width} px window '
+                  'at half its width')
+            continue
+        worlds[folder.name] = world
+    return worlds
+
+
+def run_sequences(args, env: Dict[str, str]) -> int:
+    """Both detection sources on every sequence large enough; table, plots, metrics.json."""
+    if not os.path.isdir(args.sequences):
+        print(f'ptz_closed_loop: {args.sequences} is absent (the shared sequences live in ../shared)',
+              file=sys.stderr)
+        return 2
+    worlds = windowed_sequences(args.sequences, args.only or [])
+    report: Dict[str, Dict[str, dict]] = {}
+    for name, world in worlds.items():
+        frames = recorded_frames(len(world), args.seconds, args.fps)
+        runs = {}
+        for detector in args.detectors:
+            print(f'[closed loop] {name}, {detector} as the detection, {frames} frames ...', flush=True)
+            sim = sim_parameters(str(pathlib.Path(args.sequences) / name), args.fps, CAMERA.width,
+                                 CAMERA.height)
+            logs = os.path.join(args.output, f'logs_{name}_{detector}')
+            runs[detector] = run_sequence_loop(sim, frames, env, logs, detector)
+        report[name] = {d: sequence_metrics(r, world.geometry) for d, r in runs.items()}
+        plot = os.path.join(args.output, f'sequence_{name}.png')
+        title = f'{name}: digital PTZ over the recording, {frames} frames, {args.fps:g} fps'
+        plot_sequence_runs(runs, plot, title)
+        print(f'  plot: {plot}')
+    print_sequence_table(report)
+    with open(os.path.join(args.output, 'sequence_metrics.json'), 'w') as handle:
+        json.dump(report, handle, indent=2)
+    return 0
+
+
+def print_sequence_table(report: Dict[str, Dict[str, dict]]) -> None:
+    """Print the results as the README's Markdown table."""
+    print('\n| sequence | detection | frames | target inside | RMS centring | p95 centring '
+          '| zoom mean (min–max) | target size | window at an edge |')
+    print('|---|---|---|---|---|---|---|---|---|')
+    for name, runs in report.items():
+        for detector, m in runs.items():
+            label = 'ground truth' if detector == 'oracle' else 'tracker_node'
+            zoom = f'{m["zoom_mean"]:.2f} ({m["zoom_min"]:.2f}–{m["zoom_max"]:.2f})'
+            print(f'| {name} | {label} | {m["frames"]} | {100 * m["inside"]:.0f} % '
+                  f'| {100 * m["rms_centring"]:.1f} % | {100 * m["p95_centring"]:.1f} % | {zoom} '
+                  f'| {m["size_fraction"]:.2f} | {100 * m["at_edge"]:.0f} % |')
 
 
 if __name__ == '__main__':

@@ -6,6 +6,12 @@ same header as the image; no results while less than half of it is in view, zero
 is) once per frame. Subscribes `cmd`
 (sensor_msgs/JointState velocities, as ptz_controller_node publishes). Simulated time advances by
 exactly 1/rate_hz per frame, so a seed gives the same world and trajectories on every run.
+
+With `sequence` set (a folder of frames with groundtruth.txt, or a bag with /camera/image_raw and
+optionally /groundtruth) the camera is a digital PTZ over that recording instead (see video_world):
+a window into each frame, published at width x height, frame i shown at i / sequence_fps seconds,
+held or looped at the end (`sequence_end`); with `wait_for_command` the recording stays on its first
+frame until the first command arrives, so the operator picks the target before the target moves.
 """
 import math
 import sys
@@ -19,6 +25,8 @@ from vision_msgs.msg import Detection2D, ObjectHypothesisWithPose
 
 from ..common.node_runner import run_node
 from .ptz_scene import CameraModel, HeadLimits, HeadState, PtzHead, PtzWorld
+from .video_sources import open_source
+from .video_world import END_RULES, VideoWorld
 
 DEFAULTS = {
     'seed': 0, 'rate_hz': 15.0, 'width': 640, 'height': 360, 'hfov_deg': 60.0,
@@ -26,6 +34,8 @@ DEFAULTS = {
     'max_pan_rate': 1.5, 'max_tilt_rate': 1.0, 'max_zoom_rate': 0.8, 'zoom_max': 4.0, 'lag_s': 0.08,
     'start_offset_deg': 0.0, 'frame_id': 'camera_optical_frame', 'reliable': True,
     'pan_joint': 'pan_joint', 'tilt_joint': 'tilt_joint', 'zoom_joint': 'zoom_joint',
+    'sequence': '', 'sequence_fps': 10.0, 'window_fraction': 0.5, 'sequence_end': 'hold',
+    'wait_for_command': True,
 }
 
 
@@ -43,6 +53,10 @@ def check(values: dict) -> List[str]:
             out.append(f'{name} must be > 0')
     if values['zoom_max'] < 1 or values['lag_s'] < 0 or values['distractors'] < 0:
         out.append('zoom_max must be >= 1, lag_s and distractors >= 0')
+    if not values['sequence_fps'] > 0 or not 0 < values['window_fraction'] <= 1:
+        out.append('sequence_fps must be > 0 and window_fraction in (0, 1]')
+    if values['sequence_end'] not in END_RULES:
+        out.append(f'sequence_end must be one of {", ".join(END_RULES)}')
     return out
 
 
@@ -59,15 +73,22 @@ class PtzSimNode(Node):
             raise ValueError('invalid parameters: ' + '; '.join(reasons))
         self.values = v
         self.camera = CameraModel(v['width'], v['height'], v['hfov_deg'])
-        self.world = PtzWorld(v['seed'], self.camera, v['target_speed'], v['target_size_deg'],
-                              v['distractors'])
+        if v['sequence']:
+            self.world = VideoWorld(open_source(v['sequence']), self.camera, v['sequence_fps'],
+                                    v['window_fraction'], v['sequence_end'])
+        else:
+            self.world = PtzWorld(v['seed'], self.camera, v['target_speed'], v['target_size_deg'],
+                                  v['distractors'])
         azimuth, elevation, _ = self.world.target_direction(0.0)
         start = HeadState(pan=azimuth + math.radians(v['start_offset_deg']), tilt=-elevation)
         limits = HeadLimits(max_pan_rate=v['max_pan_rate'], max_tilt_rate=v['max_tilt_rate'],
                             max_zoom_rate=v['max_zoom_rate'], zoom_range=(1.0, v['zoom_max']),
                             lag_s=v['lag_s'])
-        self.head = PtzHead(limits, start)
+        self.head = self.world.make_head(limits, start) if v['sequence'] else PtzHead(limits, start)
         self.frame_index = 0
+        # The frame from which world time runs (None: a recording waiting for the first command).
+        self.playing_from = None if v['sequence'] and v['wait_for_command'] else 0
+        self.announced_end = False
         qos = 10 if v['reliable'] else qos_profile_sensor_data
         self.image_pub = self.create_publisher(Image, 'camera/image_raw', qos)
         self.info_pub = self.create_publisher(CameraInfo, 'camera/camera_info', 10)
@@ -76,7 +97,15 @@ class PtzSimNode(Node):
         self.create_subscription(JointState, 'cmd', self._on_command, 10)
         self.create_timer(1.0 / v['rate_hz'], self._step)
         self.get_logger().info(f'simulating {v["width"]}x{v["height"]} at {v["rate_hz"]} Hz, '
-                               f'seed {v["seed"]}')
+                               + (self._describe_video() if v['sequence'] else f'seed {v["seed"]}'))
+
+    def _describe_video(self) -> str:
+        world, v = self.world, self.values
+        width, height = world.source.frame_size
+        text = (f'a window into {v["sequence"]} ({len(world)} frames of {width}x{height} at '
+                f'{v["sequence_fps"]} fps, {v["sequence_end"]} at the end; window {v["window_fraction"]} '
+                'of the width at zoom 1)')
+        return text + ('; on its first frame until the first command' if self.playing_from is None else '')
 
     def _on_command(self, msg: JointState) -> None:
         names = [self.values[k] for k in ('pan_joint', 'tilt_joint', 'zoom_joint')]
@@ -90,12 +119,17 @@ class PtzSimNode(Node):
                                       throttle_duration_sec=2.0)
             return
         self.head.set_command(*rates)
+        if self.playing_from is None:
+            self.playing_from = self.frame_index
 
     def _step(self) -> None:
         dt = 1.0 / self.values['rate_hz']
         self.head.step(dt)
-        sim_time = self.frame_index * dt
+        sim_time = 0.0 if self.playing_from is None else (self.frame_index - self.playing_from) * dt
         rendered = self.world.render(self.head.state, sim_time)
+        if self.values['sequence'] and not self.announced_end and self.world.ended(sim_time):
+            self.announced_end = True
+            self.get_logger().info('the recording has ended: holding its last frame')
         stamp = self.get_clock().now().to_msg()
         image = Image(height=self.camera.height, width=self.camera.width, encoding='rgb8',
                       step=self.camera.width * 3, data=rendered.image.tobytes())

@@ -1,0 +1,99 @@
+"""The digital PTZ camera over DDS: ptz_sim_node on a recording, and the closed loop on a shared sequence."""
+import math
+
+import numpy as np
+import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, Image, JointState
+from vision_msgs.msg import Detection2D
+
+from conftest import require, SEQUENCES
+from ros_harness import Client, start_node, stop_node
+from siamtpn_core.sequences import write_sequence
+from siamtpn_ros.ptz.ptz_scene import CameraModel
+from siamtpn_ros.ptz.sequence_loop import run_sequence_loop, sequence_metrics, sim_parameters
+from siamtpn_ros.ptz.video_sources import open_source
+from siamtpn_ros.ptz.video_world import VideoWorld
+
+RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+FRAMES, STEP_PX = 20, 4.0
+
+
+@pytest.fixture(scope='module')
+def recording(tmp_path_factory):
+    """A 640x360 recording of a target moving STEP_PX to the right per frame."""
+    rng = np.random.default_rng(5)
+    texture = np.kron(rng.integers(0, 256, (45, 80, 3), dtype=np.uint8), np.ones((8, 8, 1), np.uint8))
+    boxes = [(280.0 + STEP_PX * i, 160.0, 40.0, 40.0) for i in range(FRAMES)]
+    return write_sequence(tmp_path_factory.mktemp('recording') / 'seq', [texture] * FRAMES, boxes, '.png')
+
+
+def _listen(client: Client) -> dict:
+    got = {name: [] for name in ('image', 'info', 'joints', 'truth')}
+    n = client.node
+    n.create_subscription(Image, '/camera/image_raw', got['image'].append, RELIABLE)
+    n.create_subscription(CameraInfo, '/camera/camera_info', got['info'].append, RELIABLE)
+    n.create_subscription(JointState, '/joint_states', got['joints'].append, RELIABLE)
+    n.create_subscription(Detection2D, '/groundtruth', got['truth'].append, RELIABLE)
+    return got
+
+
+def _command(client: Client, publisher, got: dict, velocity, seconds: float) -> None:
+    for _ in range(int(seconds * 10)):
+        publisher.publish(JointState(name=['pan_joint', 'tilt_joint', 'zoom_joint'], velocity=velocity))
+        client.spin_for(0.1)
+
+
+def test_sim_node_shows_the_window_waits_for_a_command_then_plays_and_stops_at_the_edge(ros_env,
+                                                                                        recording) -> None:
+    process = start_node('ptz_sim_node', ros_env, {'sequence': str(recording), 'width': 320, 'height': 180,
+                                                   'rate_hz': 10.0, 'sequence_fps': 10.0})
+    client = Client('ptz_video_test')
+    got = _listen(client)
+    publisher = client.node.create_publisher(JointState, '/cmd', RELIABLE)
+    try:
+        assert client.spin_until(lambda: len(got['truth']) >= 4 and got['info'], 60), stop_node(process)
+        image, info = got['image'][-1], got['info'][-1]
+        assert (image.width, image.height, info.width, info.height) == (320, 180, 320, 180)
+        assert info.k[0] == pytest.approx(CameraModel(320, 180, 60.0).intrinsics(1.0)[0])
+        # Waiting on the first frame, the head looking at the target: the same centred box every frame.
+        waiting = [(t.bbox.center.position.x, t.bbox.center.position.y, t.bbox.size_x) for t in got['truth']]
+        assert all(w == pytest.approx((160.0, 90.0, 40.0)) for w in waiting)
+        assert all(t.results for t in got['truth'])
+        got['truth'].clear()
+        _command(client, publisher, got, [0.0, 0.0, 0.0], 2.6)   # a still head: the recording plays
+        xs = [t.bbox.center.position.x for t in got['truth']]
+        steps = np.round(np.diff(xs), 6)   # one frame per camera frame: STEP_PX, or 0 while held
+        assert set(steps) == {0.0, STEP_PX} and np.sum(steps == STEP_PX) == FRAMES - 1
+        assert xs[-1] == pytest.approx(160.0 + STEP_PX * (FRAMES - 1))   # ... and holds its last frame
+        _command(client, publisher, got, [-1.5, 0.0, 0.0], 1.5)           # pan right, past the edge
+        pans = [j.position[0] for j in got['joints']]
+        edge = -math.radians(30.0)   # the window's centre at u = 480 of 640: atan(-160 / f), f = 160 / tan 30
+        assert min(pans) >= edge - 1e-9 and pans[-1] == pytest.approx(edge, abs=1e-9)
+        assert got['joints'][-1].velocity[0] == 0.0
+    finally:
+        client.close()
+        assert stop_node(process) is not None
+    assert process.returncode == 0
+
+
+def test_sim_node_refuses_an_unusable_recording_with_its_path(ros_env, tmp_path) -> None:
+    missing = tmp_path / 'no_such_sequence'
+    process = start_node('ptz_sim_node', ros_env, {'sequence': str(missing)})
+    output, _ = process.communicate(timeout=30)
+    assert process.returncode != 0 and str(missing) in output
+
+
+def test_closed_loop_on_a_shared_sequence_keeps_the_target_in_the_window(ros_env, tmp_path) -> None:
+    """The controller fed the ground truth follows the wakeboarder (fast, small) over DDS."""
+    folder = require(SEQUENCES / 'uav_wakeboard7', 'the shared UAV sequence uav_wakeboard7')
+    world = VideoWorld(open_source(str(folder)), CameraModel(640, 360, 60.0))
+    run = run_sequence_loop(sim_parameters(str(folder), 10.0), len(world), ros_env, str(tmp_path), 'oracle',
+                            progress=False)
+    metrics = sequence_metrics(run, world.geometry)
+    assert metrics['frames'] == len(world)
+    assert metrics['inside'] >= 0.95, metrics
+    assert metrics['p95_centring'] < 0.2, metrics
+    assert metrics['zoom_max'] > 1.2, metrics   # a small target: it zoomed in
+    pans = [j[1] for j in run.joints]
+    assert np.ptp(pans) > 0.1   # the head had to turn to follow
