@@ -1,6 +1,9 @@
 """The closed loop without hardware: ptz_sim_node as the camera, tracker_node, ptz_controller_node.
 
     ros2 launch siamtpn_ros ptz_sim.launch.py [weights:=/path/ckpt] [seed:=7] [target_speed:=1.0]
+    ros2 launch siamtpn_ros ptz_sim.launch.py sequence:=DIR_OR_BAG [sequence_fps:=10.0] [rate_hz:=10.0]
+(`sequence`: the digital PTZ over a recording instead of the procedural world; it stays on its first
+frame until the head is first commanded.)
 Then pick the target: ros2 param set /tracker_node target_box "[x, y, w, h]".
 """
 import os
@@ -10,6 +13,12 @@ from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
+
+
+def _typed(name: str, kind: type) -> ParameterValue:
+    """Return a launch argument as a parameter of a fixed type (`10` stays a double, `123` a path)."""
+    return ParameterValue(LaunchConfiguration(name), value_type=kind)
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -19,9 +28,17 @@ def generate_launch_description() -> LaunchDescription:
                               description='SiamTPN checkpoint; empty: the shipped default model'),
         DeclareLaunchArgument('seed', default_value='7'),
         DeclareLaunchArgument('target_speed', default_value='1.0'),
+        DeclareLaunchArgument('sequence', default_value='',
+                              description='frame folder (img/, groundtruth.txt) or bag; empty: procedural'),
+        DeclareLaunchArgument('sequence_fps', default_value='10.0',
+                              description="the recording's frame rate"),
+        DeclareLaunchArgument('rate_hz', default_value='15.0',
+                              description='camera frame rate (a sequence: its fps shows each frame once)'),
         Node(package='siamtpn_ros', executable='ptz_sim_node', name='ptz_sim_node', output='screen',
              parameters=[{'seed': LaunchConfiguration('seed'),
-                          'target_speed': LaunchConfiguration('target_speed')}],
+                          'target_speed': LaunchConfiguration('target_speed'),
+                          'sequence': _typed('sequence', str), 'sequence_fps': _typed('sequence_fps', float),
+                          'rate_hz': _typed('rate_hz', float)}],
              remappings=[('cmd', '/ptz_controller_node/cmd')]),
         Node(package='siamtpn_ros', executable='tracker_node', name='tracker_node', output='screen',
              parameters=[os.path.join(config, 'tracker.yaml'), {'weights': LaunchConfiguration('weights')}],
