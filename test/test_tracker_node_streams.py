@@ -1,25 +1,39 @@
-"""tracker_node processes of their own: real frames, compressed input, fast streams, bad weights."""
+"""tracker_node launched per test (launch_pytest): real frames, compressed input, fast streams, bad weights.
+
+Each test is a generator: the part before `yield` runs while launch drives the node, the part after
+once launch has shut it down (its exit code and whole output known).
+"""
 import cv2
 import numpy as np
 import pytest
 from sensor_msgs.msg import CompressedImage
 
+import launch_helpers  # first: it skips the module where launch_pytest is not installed
+import launch_pytest
 from conftest import SEQUENCES
-from ros_harness import moving_square_sequence, start_node
+from launch_helpers import LaunchedNode, LaunchedTracker
+from ros_harness import moving_square_sequence
 from siamtpn_core import Tracker
 from siamtpn_core.sequences import read_groundtruth, read_rgb
-from tracker_harness import encode, expected_centre_size, TrackerUnderTest
+from tracker_harness import encode, expected_centre_size
 
 FRAMES, BOXES = moving_square_sequence(8)
+REAL_SEQUENCE = SEQUENCES / 'otb_crossing'
 
 
-def test_real_sequence_boxes_equal_core(ros_env, reference_checkpoint):
-    seq = SEQUENCES / 'otb_crossing'
-    if not seq.exists():
-        pytest.skip(f'{seq} absent (../shared)')
+@launch_pytest.fixture
+def reference_tracker(ros_env, reference_checkpoint):
+    if not REAL_SEQUENCE.exists():
+        pytest.skip(f'{REAL_SEQUENCE} absent (../shared)')
+    return launch_helpers.isolated(ros_env, launch_helpers.tracker(reference_checkpoint))
+
+
+@pytest.mark.launch(fixture=reference_tracker)
+def test_real_sequence_boxes_equal_core(reference_tracker, reference_checkpoint):
+    seq = REAL_SEQUENCE
     frames = [read_rgb(p) for p in sorted((seq / 'img').glob('*.jpg'))[:6]]
     box = read_groundtruth(seq / 'groundtruth.txt')[0]
-    node = TrackerUnderTest(ros_env, reference_checkpoint)
+    node = LaunchedTracker(reference_tracker[1])
     try:
         node.publish(encode(frames[0], 'bgr8'))
         assert node.set_target(list(box))[0]
@@ -30,11 +44,19 @@ def test_real_sequence_boxes_equal_core(ros_env, reference_checkpoint):
             assert node.last_box() == expected_centre_size(core.track(frame).box_xywh)
     finally:
         node.close()
+    yield
+    reference_tracker[1].assert_stopped_on_sigint()
 
 
+@launch_pytest.fixture
+def compressed_tracker(ros_env, project_checkpoint):
+    return launch_helpers.isolated(ros_env, launch_helpers.tracker(project_checkpoint, compressed=True))
+
+
+@pytest.mark.launch(fixture=compressed_tracker)
 @pytest.mark.parametrize('fmt', ['png', 'jpeg'])
-def test_compressed_images_give_core_boxes(ros_env, project_checkpoint, fmt):
-    node = TrackerUnderTest(ros_env, project_checkpoint, compressed=True)
+def test_compressed_images_give_core_boxes(compressed_tracker, project_checkpoint, fmt):
+    node = LaunchedTracker(compressed_tracker[1])
     try:
         def compress(rgb):
             bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
@@ -53,14 +75,22 @@ def test_compressed_images_give_core_boxes(ros_env, project_checkpoint, fmt):
             assert node.last_box() == expected_centre_size(core.track(seen).box_xywh)
         bad = CompressedImage(format='jpeg', data=b'not a jpeg')
         node.publish(bad, wait_timing=False)
-        assert node.process.poll() is None
+        assert node.launched.running()
     finally:
         node.close()
+    yield
+    compressed_tracker[1].assert_stopped_on_sigint()
 
 
-def test_fast_stream_keeps_up_with_newest_frame(ros_env, project_checkpoint):
-    node = TrackerUnderTest(ros_env, project_checkpoint, image_reliability='best_effort',
-                            max_frame_age_ms=0.0)
+@launch_pytest.fixture
+def best_effort_tracker(ros_env, project_checkpoint):
+    node = launch_helpers.tracker(project_checkpoint, image_reliability='best_effort', max_frame_age_ms=0.0)
+    return launch_helpers.isolated(ros_env, node)
+
+
+@pytest.mark.launch(fixture=best_effort_tracker)
+def test_fast_stream_keeps_up_with_newest_frame(best_effort_tracker):
+    node = LaunchedTracker(best_effort_tracker[1])
     try:
         frames, boxes = moving_square_sequence(60)
         node.publish(encode(frames[0], 'rgb8'))
@@ -83,41 +113,69 @@ def test_fast_stream_keeps_up_with_newest_frame(ros_env, project_checkpoint):
         assert int(final['dropped_frames']) > 0
     finally:
         node.close()
+    yield
+    best_effort_tracker[1].assert_stopped_on_sigint()
 
 
-def test_missing_weights_exit_non_zero_with_clear_error(ros_env):
-    process = start_node('tracker_node', ros_env, {'weights': '/no/such/file.pth'})
-    output, _ = process.communicate(timeout=60)
-    assert process.returncode != 0
+@launch_pytest.fixture
+def missing_weights(ros_env):
+    return launch_helpers.isolated(ros_env, LaunchedNode('tracker_node', {'weights': '/no/such/file.pth'}))
+
+
+@pytest.mark.launch(fixture=missing_weights)
+def test_missing_weights_exit_non_zero_with_clear_error(missing_weights):
+    assert missing_weights[1].wait_for_exit(60) is not None, 'tracker_node still running after 60 s'
+    yield
+    output = missing_weights[1].output()
+    assert missing_weights[1].return_code != 0
     assert 'checkpoint file not found' in output and "parameter 'weights'" in output
 
 
-def test_corrupt_weights_exit_non_zero(ros_env, tmp_path):
+@launch_pytest.fixture
+def corrupt_weights(ros_env, tmp_path):
     bad = tmp_path / 'corrupt.pth'
     bad.write_bytes(b'PK\x03\x04 garbage')
-    process = start_node('tracker_node', ros_env, {'weights': str(bad)})
-    output, _ = process.communicate(timeout=60)
-    assert process.returncode != 0 and str(bad) in output
+    return (*launch_helpers.isolated(ros_env, LaunchedNode('tracker_node', {'weights': str(bad)})), bad)
 
 
+@pytest.mark.launch(fixture=corrupt_weights)
+def test_corrupt_weights_exit_non_zero(corrupt_weights):
+    _, node, bad = corrupt_weights
+    assert node.wait_for_exit(60) is not None, 'tracker_node still running after 60 s'
+    yield
+    assert node.return_code != 0 and str(bad) in node.output()
+
+
+@launch_pytest.fixture
+def unusable_backend(ros_env, project_checkpoint, backend, precision):
+    parameters = {'weights': str(project_checkpoint), 'backend': backend, 'precision': precision}
+    return launch_helpers.isolated(ros_env, LaunchedNode('tracker_node', parameters))
+
+
+@pytest.mark.launch(fixture=unusable_backend)
 @pytest.mark.parametrize('backend, precision, message', [
     ('tensorrt', 'fp32', "backend='tensorrt' refused"),
     ('onnxruntime', 'bf16', "precision='bf16' refused: backend onnxruntime runs fp32")])
-def test_unusable_backend_or_precision_exit_non_zero(ros_env, project_checkpoint, backend, precision,
-                                                     message):
-    parameters = {'weights': str(project_checkpoint), 'backend': backend, 'precision': precision}
-    process = start_node('tracker_node', ros_env, parameters)
-    output, _ = process.communicate(timeout=60)
-    assert process.returncode != 0 and message in output
+def test_unusable_backend_or_precision_exit_non_zero(unusable_backend, backend, precision, message):
+    assert unusable_backend[1].wait_for_exit(60) is not None, 'tracker_node still running after 60 s'
+    yield
+    assert unusable_backend[1].return_code != 0 and message in unusable_backend[1].output()
 
 
-@pytest.mark.parametrize('backend, precision', [('openvino', 'fp32'), ('amx', 'bf16')])
-def test_fast_backends_run_in_the_node_and_timing_says_which(ros_env, project_checkpoint, backend, precision):
+@launch_pytest.fixture
+def fast_backend_tracker(ros_env, project_checkpoint, backend, precision):
     pytest.importorskip('openvino')
+    node = launch_helpers.tracker(project_checkpoint, backend=backend, precision=precision)
+    return launch_helpers.isolated(ros_env, node)
+
+
+@pytest.mark.launch(fixture=fast_backend_tracker)
+@pytest.mark.parametrize('backend, precision', [('openvino', 'fp32'), ('amx', 'bf16')])
+def test_fast_backends_run_in_the_node_and_timing_says_which(fast_backend_tracker, backend, precision):
     from siamtpn_core.kernels.amx_neck import amx_available
     # without AMX, 'amx' runs OpenVINO, in bf16 where the CPU has it: timing must say what really ran
     expected = (backend, precision) if backend != 'amx' or amx_available() else ('openvino', None)
-    node = TrackerUnderTest(ros_env, project_checkpoint, backend=backend, precision=precision)
+    node = LaunchedTracker(fast_backend_tracker[1])
     try:
         frames, boxes = moving_square_sequence(3)
         node.publish(encode(frames[0], 'rgb8'))
@@ -129,3 +187,5 @@ def test_fast_backends_run_in_the_node_and_timing_says_which(ros_env, project_ch
         assert timing['state'] == 'TRACKING'
     finally:
         node.close()
+    yield
+    fast_backend_tracker[1].assert_stopped_on_sigint()
