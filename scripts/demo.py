@@ -6,6 +6,12 @@ to a bag, and the run leaves an annotated video, a plot and a summary.
 
     scripts/demo.sh [--duration 30] [--output output/demo] [--weights CKPT]
     scripts/demo.sh --bag PATH [--box X Y W H]      # replay your own bag through the nodes instead
+    scripts/demo.sh --sequence DIR_OR_BAG [--fps 10]  # the digital PTZ over a real recording instead
+
+With --sequence the camera is a window into each frame of a recording (a folder of frames with
+groundtruth.txt, or a bag with /camera/image_raw and optionally /groundtruth) that pans, tilts and
+zooms as the head is commanded; the recording waits on its first frame while the operator picks the
+target, then plays once (at most --duration seconds of it).
 """
 import argparse
 import json
@@ -28,6 +34,10 @@ from siamtpn_ros.common.client_node import ClientNode, stop_on_ctrl_c
 from siamtpn_ros.common.launching import isolated_ros_environment, start_node, stop_node
 from siamtpn_ros.bags.run_analysis import load_run, plot_run, summarize, write_video
 from siamtpn_ros.bags import bag_replay, evaluate
+from siamtpn_ros.ptz.ptz_scene import CameraModel
+from siamtpn_ros.ptz.sequence_loop import sim_parameters
+from siamtpn_ros.ptz.video_sources import open_source
+from siamtpn_ros.ptz.video_world import VideoWorld
 
 RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
 RECORDED = {'/camera/image_raw': (Image, 'sensor_msgs/msg/Image'),
@@ -87,11 +97,13 @@ def run_simulation(args, env: Dict[str, str], bag: str) -> None:
     """Run simulator, tracker and controller live, recorded to `bag`."""
     logs = os.path.join(args.output, 'logs')
     os.makedirs(logs, exist_ok=True)
-    say('1/5', 'starting ptz_sim_node (640x360 at 15 Hz), tracker_node (default model, 1 thread) and '
-        'ptz_controller_node')
+    camera = f'a window into {args.sequence}' if args.sequence else 'the procedural world'
+    say('1/5', f'starting ptz_sim_node (640x360 at {args.rate:g} Hz, {camera}), tracker_node (default model, '
+        '1 thread) and ptz_controller_node')
+    simulator = sim_parameters(args.sequence, args.fps) if args.sequence else {
+        'seed': args.seed, 'rate_hz': SIM_RATE_HZ, 'target_speed': args.speed, 'start_offset_deg': 4.0}
     processes = [
-        start_node('ptz_sim_node', {'seed': args.seed, 'rate_hz': SIM_RATE_HZ, 'target_speed': args.speed,
-                                    'start_offset_deg': 4.0},
+        start_node('ptz_sim_node', simulator,
                    remaps=['cmd:=/ptz_controller_node/cmd'], env=env, log_path=os.path.join(logs, 'sim.log')),
         start_node('tracker_node', {'weights': args.weights, 'threads': 1},
                    remaps=['image:=/camera/image_raw'], env=env, log_path=os.path.join(logs, 'tracker.log')),
@@ -114,7 +126,7 @@ def run_simulation(args, env: Dict[str, str], bag: str) -> None:
 
 def _operate(operator: Operator, processes, args) -> None:
     # A moment after start: the camera streams and the tracker has frames (it answers each on ~/timing).
-    if not operator.spin_until(lambda: len(operator.truth) > SIM_RATE_HZ and operator.timings > 5, 120):
+    if not operator.spin_until(lambda: len(operator.truth) > args.rate and operator.timings > 5, 120):
         raise RuntimeError('the simulator or the tracker did not start: see the logs in the output folder')
     reason = operator.set_target()
     if reason:
@@ -122,8 +134,10 @@ def _operate(operator: Operator, processes, args) -> None:
     # The duration counts from the first tracked frame, a frame or two after the target is set.
     if not operator.spin_until(lambda: operator.tracking_since is not None, 60):
         raise RuntimeError('the tracker took the target but never tracked: see the logs in the output folder')
-    start, frames = operator.tracking_since, int(args.duration * SIM_RATE_HZ)
-    say('3/5', f'tracking and steering for {args.duration:.0f} s of simulated time ({frames} frames)')
+    start, frames = operator.tracking_since, int(args.duration * args.rate)
+    if args.sequence:
+        frames = min(frames, args.sequence_frames)
+    say('3/5', f'tracking and steering for {frames / args.rate:.0f} s of simulated time ({frames} frames)')
     with tqdm(total=frames, unit='frame', desc='closed loop') as progress:
         while len(operator.truth) - start < frames:
             if any(p.poll() is not None for p in processes):
@@ -163,7 +177,7 @@ def report(args, bag: str) -> Dict[str, float]:
     say('5/5', 'writing the annotated video, the plot and the summary from the bag')
     run = load_run(bag)
     summary = summarize(run)
-    video = write_video(bag, run, os.path.join(args.output, 'tracking.mp4'), SIM_RATE_HZ)
+    video = write_video(bag, run, os.path.join(args.output, 'tracking.mp4'), args.rate)
     plot = os.path.join(args.output, 'run.png')
     plot_run(run, plot, 'SiamTPN demo: centring, IoU and PTZ commands')
     if any(t is not None for t in run.truth.values()):
@@ -192,7 +206,16 @@ def main() -> int:
     parser.add_argument('--bag', help='replay this bag instead of the simulator')
     parser.add_argument('--box', type=float, nargs=4, metavar=('X', 'Y', 'W', 'H'),
                         help='initial box for --bag')
+    parser.add_argument('--sequence', help='the digital PTZ over this recording (frame folder or bag)')
+    parser.add_argument('--fps', type=float, default=10.0, help="with --sequence: the recording's frame rate")
     args = parser.parse_args()
+    args.rate = args.fps if args.sequence else SIM_RATE_HZ
+    if args.sequence:
+        try:
+            args.sequence_frames = len(VideoWorld(open_source(args.sequence), CameraModel(), args.fps))
+        except ValueError as exc:
+            print(f'demo: {exc}', file=sys.stderr)
+            return 2
     args.weights = args.weights or str(DEFAULT_MODEL)
     if not os.path.isfile(args.weights):
         print(f'demo: no model at {args.weights}', file=sys.stderr)
