@@ -1,4 +1,8 @@
-"""tracker_node against what the field sends: stray frame sizes, foreign clocks, hostile payloads, fuzz."""
+"""tracker_node against what the field sends: stray frame sizes, foreign clocks, hostile payloads, fuzz.
+
+Each node is started by a launch_pytest fixture; each test is a generator: the part before `yield`
+runs while launch drives the node, the part after once launch has shut it down (exit code, output).
+"""
 import time
 
 import cv2
@@ -7,9 +11,12 @@ import pytest
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import CompressedImage, Image
 
+import launch_helpers  # first: it skips the module where launch_pytest is not installed
+import launch_pytest
+from launch_helpers import LaunchedTracker
 from ros_harness import moving_square_sequence
 from siamtpn_core import Tracker
-from tracker_harness import encode, expected_centre_size, png_declaring, TrackerUnderTest
+from tracker_harness import encode, expected_centre_size, png_declaring, TrackerClient
 
 FRAMES, BOXES = moving_square_sequence(6)
 FUZZ_MESSAGES = 10_000
@@ -27,7 +34,7 @@ def _core_box(weights, init_frame, init_box, frame) -> tuple:
     return expected_centre_size(core.track(frame).box_xywh)
 
 
-def _publish_at(node: TrackerUnderTest, msg, stamp_ns: int) -> dict:
+def _publish_at(node: TrackerClient, msg, stamp_ns: int) -> dict:
     """Publish with a given stamp (not the harness's counter) and return the frame's timing, if any."""
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
     count = len(node.timings)
@@ -37,8 +44,16 @@ def _publish_at(node: TrackerUnderTest, msg, stamp_ns: int) -> dict:
     return {}
 
 
-def test_stray_frames_are_refused_and_only_a_persistent_new_shape_ends_the_track(ros_env, project_checkpoint):
-    node = TrackerUnderTest(ros_env, project_checkpoint, resolution_change_frames=3)
+@launch_pytest.fixture
+def resolution_change_tracker(ros_env, project_checkpoint):
+    node = launch_helpers.tracker(project_checkpoint, resolution_change_frames=3)
+    return launch_helpers.isolated(ros_env, node)
+
+
+@pytest.mark.launch(fixture=resolution_change_tracker)
+def test_stray_frames_are_refused_and_only_a_persistent_new_shape_ends_the_track(resolution_change_tracker,
+                                                                                 project_checkpoint):
+    node = LaunchedTracker(resolution_change_tracker[1])
     try:
         node.publish(encode(FRAMES[0], 'bgr8'))
         assert node.set_target(list(BOXES[0]))[0]
@@ -53,13 +68,22 @@ def test_stray_frames_are_refused_and_only_a_persistent_new_shape_ends_the_track
             node.publish(encode(other_shape, 'bgr8'), wait_timing=False)
         assert node.publish(encode(other_shape, 'bgr8'))['state'] == 'IDLE'  # the third in a row
     finally:
-        output = node.close()
+        node.close()
+    yield
+    output = resolution_change_tracker[1].assert_stopped_on_sigint()
     assert 'too small to track' in output and 'a stray frame?' in output
     assert 'for 3 frames in a row: tracking stopped' in output
 
 
-def test_stamps_of_another_clock_are_tracked_and_stale_ones_on_ours_dropped(ros_env, project_checkpoint):
-    node = TrackerUnderTest(ros_env, project_checkpoint, max_frame_age_ms=500.0)
+@launch_pytest.fixture
+def age_limited_tracker(ros_env, project_checkpoint):
+    node = launch_helpers.tracker(project_checkpoint, max_frame_age_ms=500.0)
+    return launch_helpers.isolated(ros_env, node)
+
+
+@pytest.mark.launch(fixture=age_limited_tracker)
+def test_stamps_of_another_clock_are_tracked_and_stale_ones_on_ours_dropped(age_limited_tracker):
+    node = LaunchedTracker(age_limited_tracker[1])
     try:
         node.publish(encode(FRAMES[0], 'rgb8'))
         assert node.set_target(list(BOXES[0]))[0]
@@ -72,13 +96,22 @@ def test_stamps_of_another_clock_are_tracked_and_stale_ones_on_ours_dropped(ros_
         assert fresh['state'] == 'TRACKING' and int(fresh['dropped_frames']) == 1
         assert 0.0 <= float(fresh['latency_ms']) < 500.0
     finally:
-        output = node.close()
+        node.close()
+    yield
+    output = age_limited_tracker[1].assert_stopped_on_sigint()
     assert output.count('come from another clock') == 1 and 'use_sim_time' in output
 
 
-def test_use_sim_time_judges_frame_ages_on_the_clock_topic(ros_env, project_checkpoint):
+@launch_pytest.fixture
+def sim_time_tracker(ros_env, project_checkpoint):
+    node = launch_helpers.tracker(project_checkpoint, max_frame_age_ms=500.0, use_sim_time=True)
+    return launch_helpers.isolated(ros_env, node)
+
+
+@pytest.mark.launch(fixture=sim_time_tracker)
+def test_use_sim_time_judges_frame_ages_on_the_clock_topic(sim_time_tracker):
     from rosgraph_msgs.msg import Clock
-    node = TrackerUnderTest(ros_env, project_checkpoint, max_frame_age_ms=500.0, use_sim_time=True)
+    node = LaunchedTracker(sim_time_tracker[1])
     clock_pub = node.client.node.create_publisher(Clock, '/clock', 10)
     sim_ns = 5_000 * 1_000_000_000
 
@@ -99,7 +132,9 @@ def test_use_sim_time_judges_frame_ages_on_the_clock_topic(ros_env, project_chec
         assert 100.0 <= float(recent['latency_ms']) < 500.0  # on the simulated clock, not the wall clock
         assert _publish_at(node, encode(FRAMES[2], 'rgb8'), sim_ns - 2_000_000_000) == {}
     finally:
-        output = node.close()
+        node.close()
+    yield
+    output = sim_time_tracker[1].assert_stopped_on_sigint()
     assert 'dropping a frame' in output
 
 
@@ -111,17 +146,23 @@ def _jpeg(rgb: np.ndarray) -> bytes:
     return cv2.imencode('.jpg', cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))[1].tobytes()
 
 
-def test_hostile_compressed_payloads_are_refused_without_decoding(ros_env, project_checkpoint):
-    node = TrackerUnderTest(ros_env, project_checkpoint, compressed=True)
+@launch_pytest.fixture
+def compressed_tracker(ros_env, project_checkpoint):
+    return launch_helpers.isolated(ros_env, launch_helpers.tracker(project_checkpoint, compressed=True))
+
+
+@pytest.mark.launch(fixture=compressed_tracker)
+def test_hostile_compressed_payloads_are_refused_without_decoding(compressed_tracker, project_checkpoint):
+    node = LaunchedTracker(compressed_tracker[1])
     try:
-        before = _rss_mib(node.process.pid)
+        before = _rss_mib(node.launched.pid())
         good = _jpeg(FRAMES[0])
         noise = bytes(np.random.default_rng(1).integers(0, 256, 4000, dtype=np.uint8))
         hostile = [png_declaring(20000, 20000), b'', good[:len(good) // 2], noise, _png(FRAMES[0])[:-12]]
         for data in hostile * 3:
             node.publish(CompressedImage(format='jpeg', data=data), wait_timing=False)
-        assert node.process.poll() is None
-        assert _rss_mib(node.process.pid) - before < 100  # the bomb alone would take 1.2 GB
+        assert node.launched.running()
+        assert _rss_mib(node.launched.pid()) - before < 100  # the bomb alone would take 1.2 GB
         decoded = [cv2.cvtColor(cv2.imdecode(np.frombuffer(_jpeg(f), np.uint8), cv2.IMREAD_COLOR),
                                 cv2.COLOR_BGR2RGB) for f in FRAMES[:2]]
         node.publish(CompressedImage(format='jpeg', data=_jpeg(FRAMES[0])))
@@ -130,7 +171,9 @@ def test_hostile_compressed_payloads_are_refused_without_decoding(ros_env, proje
         assert int(timing['refused_frames']) == len(hostile) * 3
         assert node.last_box() == _core_box(project_checkpoint, decoded[0], BOXES[0], decoded[1])
     finally:
-        output = node.close()
+        node.close()
+    yield
+    output = compressed_tracker[1].assert_stopped_on_sigint()
     assert 'above max_image_pixels' in output
 
 
@@ -162,9 +205,15 @@ def _compressed_valid() -> list:
             for f, d in (('jpeg', _jpeg(small)), ('png', _png(small)), ('png', png_declaring(20000, 20000)))]
 
 
+@launch_pytest.fixture
+def fuzzed_tracker(ros_env, project_checkpoint, compressed):
+    return launch_helpers.isolated(ros_env, launch_helpers.tracker(project_checkpoint, compressed=compressed))
+
+
+@pytest.mark.launch(fixture=fuzzed_tracker)
 @pytest.mark.parametrize('compressed', [False, True], ids=['image', 'compressed'])
-def test_fuzzed_messages_leave_the_node_up_and_tracking_exact(ros_env, project_checkpoint, compressed):
-    node = TrackerUnderTest(ros_env, project_checkpoint, compressed=compressed)
+def test_fuzzed_messages_leave_the_node_up_and_tracking_exact(fuzzed_tracker, project_checkpoint, compressed):
+    node = LaunchedTracker(fuzzed_tracker[1])
     publisher = node.compressed_pub if compressed else node.image_pub
     valid = _compressed_valid() if compressed else \
         [serialize_message(encode(cv2.resize(FRAMES[0], (160, 120)), e)) for e in ('bgr8', 'mono8', 'yuv422')]
@@ -181,8 +230,8 @@ def test_fuzzed_messages_leave_the_node_up_and_tracking_exact(ros_env, project_c
                 node.client.spin_for(0.002)
             if index in (FUZZ_MESSAGES // 5, FUZZ_MESSAGES - 1):
                 node.client.spin_for(1.0)
-                assert node.process.poll() is None, 'the node died'
-                rss.append(_rss_mib(node.process.pid))
+                assert node.launched.running(), 'the node died'
+                rss.append(_rss_mib(node.launched.pid()))
         assert rss[1] - rss[0] < 30, f'RSS grew {rss[0]:.0f} -> {rss[1]:.0f} MiB during the fuzz'
         frames = FRAMES[2:4]
         if compressed:
@@ -199,5 +248,6 @@ def test_fuzzed_messages_leave_the_node_up_and_tracking_exact(ros_env, project_c
         # in the depth-1 queue before they were taken, or were frames it could track).
         assert int(timing['refused_frames']) > FUZZ_MESSAGES // 10, timing
     finally:
-        output = node.close()
-    assert node.process.returncode == 0, output[-2000:]
+        node.close()
+    yield
+    fuzzed_tracker[1].assert_stopped_on_sigint()
