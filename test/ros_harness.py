@@ -1,4 +1,5 @@
-"""Helpers for tests that talk to running nodes over DDS."""
+"""Helpers for tests that talk to running nodes over DDS, and for the package's command-line tools."""
+import pathlib
 import subprocess
 from typing import Dict, List, Optional
 
@@ -26,6 +27,18 @@ def start_node(name: str, env: dict, parameters: Dict[str, object], remaps: Opti
         process = subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
     process.log_path = log_path
     return process
+
+
+def run_tool(name: str, *args, env: Optional[dict] = None) -> subprocess.CompletedProcess:
+    """Run one of the package's installed command-line tools to its end, as a user runs it; capture output."""
+    return subprocess.run([str(EXECUTABLES / name), *map(str, args)], capture_output=True, text=True,
+                          timeout=300, env=env)
+
+
+def bag_test_sequence(folder: pathlib.Path, count: int = 12) -> pathlib.Path:
+    """Write the bag tests' procedural sequence (seed 21, 320x240, `count` frames) into `folder`."""
+    from siamtpn_core.synthetic import ProceduralSequence
+    return ProceduralSequence(21, length=count, size=(240, 320)).write(folder)
 
 
 def _output(process: subprocess.Popen, text: Optional[str]) -> str:

@@ -1,17 +1,12 @@
-"""Bag tools: OPE metrics by hand, seq2bag -> bag_replay -> evaluate through a running tracker_node."""
+"""Bag tools: OPE metrics by hand, clear errors for bad input (the round trip: test_bag_replay_node.py)."""
 import json
 import math
 import subprocess
 
-import cv2
 import pytest
 
-from conftest import EXECUTABLES
-from ros_harness import start_node, stop_node
-from siamtpn_core import Tracker
+from ros_harness import bag_test_sequence, run_tool
 from siamtpn_core.evaluation.metrics import evaluate
-from siamtpn_core.synthetic import ProceduralSequence
-from siamtpn_ros.bags.bag_io import detection_box, read_messages, stamp_ns, topics
 
 BOX = [[10.0, 20.0, 10.0, 10.0]] * 4
 
@@ -46,77 +41,28 @@ def test_missing_output_fails_and_absent_truth_is_left_out() -> None:
         evaluate(BOX[:3], BOX)
 
 
-def _write_sequence(folder, count=12):
-    return ProceduralSequence(21, length=count, size=(240, 320)).write(folder)
-
-
-def _tool(name, *args, env=None):
-    return subprocess.run([str(EXECUTABLES / name), *map(str, args)], capture_output=True, text=True,
-                          timeout=300, env=env)
-
-
-@pytest.mark.parametrize('storage', ['sqlite3', 'mcap'])
-def test_round_trip_through_tracker_node_matches_core(tmp_path, ros_env, project_checkpoint, storage):
-    sequence = _write_sequence(tmp_path / 'seq')
-    made = _tool('seq2bag', sequence, tmp_path / 'in', '--storage', storage, '--fps', 10)
-    assert made.returncode == 0, made.stderr
-    assert topics(str(tmp_path / 'in'))['/camera/image_raw'] == ('sensor_msgs/msg/Image', 12)
-    parameters = {'weights': str(project_checkpoint), 'backend': 'torch', 'max_frame_age_ms': 0.0,
-                  'score_threshold': 0.0, 'image_reliability': 'reliable'}
-    node = start_node('tracker_node', ros_env, parameters, remaps=['image:=/camera/image_raw'])
-    try:
-        replay = _tool('bag_replay', tmp_path / 'in', tmp_path / 'out', '--storage', storage, env=ros_env)
-    finally:
-        node_output = stop_node(node)
-    assert replay.returncode == 0, replay.stderr + node_output
-    assert 'replayed 12 frames: 11 answered, 0 timed out' in replay.stdout
-
-    frames, truth = [], []
-    for _, _, msg, _ in read_messages(str(tmp_path / 'in'), ['/camera/image_raw', '/groundtruth']):
-        if msg.__msgtype__.endswith('Image'):
-            frames.append(cv2.cvtColor(msg.data.reshape(msg.height, msg.width, 3), cv2.COLOR_BGR2RGB))
-        else:
-            truth.append(detection_box(msg))
-    out = read_messages(str(tmp_path / 'out'), ['/tracker_node/detection'])
-    detections = [(stamp_ns(m), m) for _, _, m, _ in out]
-    assert len(detections) == 11
-    core = Tracker.from_checkpoint(str(project_checkpoint), score_threshold=0.0)
-    core.init(frames[0], truth[0])
-    for frame, (_, detection) in zip(frames[1:], sorted(detections, key=lambda d: d[0])):
-        x, y, w, h = core.track(frame).box_xywh
-        b = detection.bbox
-        assert (b.center.position.x, b.center.position.y, b.size_x, b.size_y) == (x + w / 2, y + h / 2, w, h)
-
-    evaluated = _tool('evaluate', '--bag', tmp_path / 'out', '--output', tmp_path / 'eval')
-    assert evaluated.returncode == 0, evaluated.stderr
-    summary = json.loads((tmp_path / 'eval' / 'summary.json').read_text())[0]
-    assert summary['frames'] == sum(t is not None for t in truth)
-    assert (tmp_path / 'eval' / 'out' / 'curves.png').stat().st_size > 1000
-    assert 0.0 <= summary['auc'] <= 1.0 and summary['fps'] > 0
-
-
 def test_malformed_inputs_give_clear_errors(tmp_path, ros_env) -> None:
-    sequence = _write_sequence(tmp_path / 'seq', count=3)
+    sequence = bag_test_sequence(tmp_path / 'seq', count=3)
     (sequence / 'groundtruth.txt').write_text('1,2,3,4\n1,2,3\n5,6,7,8\n')
-    result = _tool('seq2bag', sequence, tmp_path / 'a')
+    result = run_tool('seq2bag', sequence, tmp_path / 'a')
     assert result.returncode == 2 and 'groundtruth.txt:2: expected 4 values' in result.stderr
     (sequence / 'groundtruth.txt').write_text('1,2,3,4\n' * 5)
-    result = _tool('seq2bag', sequence, tmp_path / 'b')
+    result = run_tool('seq2bag', sequence, tmp_path / 'b')
     assert result.returncode == 2 and '3 frames but 5 ground-truth lines' in result.stderr
 
     (sequence / 'groundtruth.txt').write_text('1,2,30,40\n' * 3)
-    assert _tool('seq2bag', sequence, tmp_path / 'good').returncode == 0
-    evaluated = _tool('evaluate', '--bag', tmp_path / 'good', '--output', tmp_path / 'e')
+    assert run_tool('seq2bag', sequence, tmp_path / 'good').returncode == 0
+    evaluated = run_tool('evaluate', '--bag', tmp_path / 'good', '--output', tmp_path / 'e')
     assert evaluated.returncode == 0  # ground truth but no tracker output: every frame a failure
     assert json.loads((tmp_path / 'e' / 'summary.json').read_text())[0]['auc'] == 0.0
 
     no_images = tmp_path / 'no_images'
-    result = _tool('bag_replay', tmp_path / 'missing_bag', tmp_path / 'o1', env=ros_env)
+    result = run_tool('bag_replay', tmp_path / 'missing_bag', tmp_path / 'o1', env=ros_env)
     assert result.returncode == 2 and 'missing_bag: bag not found' in result.stderr
     from siamtpn_ros.bags.bag_io import BagWriter, build
     with BagWriter(str(no_images)) as bag:
         bag.write('/other', build('vision_msgs/msg/Detection2D'), 1)
-    result = _tool('bag_replay', no_images, tmp_path / 'o2', env=ros_env)
+    result = run_tool('bag_replay', no_images, tmp_path / 'o2', env=ros_env)
     assert result.returncode == 2 and 'no image topic /camera/image_raw' in result.stderr
     assert '/other' in result.stderr
 
@@ -124,6 +70,6 @@ def test_malformed_inputs_give_clear_errors(tmp_path, ros_env) -> None:
     subprocess.run(['cp', '-r', str(tmp_path / 'good'), str(truncated)], check=True)
     database = next(truncated.glob('*.db3'))
     database.write_bytes(database.read_bytes()[:2000])
-    result = _tool('bag_replay', truncated, tmp_path / 'o3', env=ros_env)
+    result = run_tool('bag_replay', truncated, tmp_path / 'o3', env=ros_env)
     assert result.returncode == 2 and str(truncated) in result.stderr
     assert 'unreadable bag' in result.stderr or 'damaged bag' in result.stderr, result.stderr
