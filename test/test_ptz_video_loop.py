@@ -69,7 +69,7 @@ def test_sim_node_shows_the_window_waits_for_a_command_then_plays_and_stops_at_t
         assert xs[-1] == pytest.approx(160.0 + STEP_PX * (FRAMES - 1))   # ... and holds its last frame
         _command(client, publisher, got, [-1.5, 0.0, 0.0], 1.5)           # pan right, past the edge
         pans = [j.position[0] for j in got['joints']]
-        edge = -math.radians(30.0)   # the window's centre at u = 480 of 640: atan(-160 / f), f = 160 / tan 30
+        edge = -math.tan(math.radians(30.0))   # the window's centre at u = 480 of 640: -160 / f, f = 277
         assert min(pans) >= edge - 1e-9 and pans[-1] == pytest.approx(edge, abs=1e-9)
         assert got['joints'][-1].velocity[0] == 0.0
     finally:

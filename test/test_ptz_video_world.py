@@ -63,7 +63,7 @@ def test_a_known_pan_command_moves_the_window_and_the_truth_by_the_expected_pixe
     for _ in range(5):
         head.step(0.1)
     assert head.state.pan == pytest.approx(0.1)
-    shift = f * math.tan(0.1)                  # frame pixels the window moved left (scale 1)
+    shift = f * 0.1                            # frame pixels the window moved left (scale 1)
     x0 = world.geometry.window(head.state)[0]
     assert x0 == pytest.approx(320.0 - shift)
     box = world.render(head.state, 0.0).box_xywh
@@ -71,9 +71,20 @@ def test_a_known_pan_command_moves_the_window_and_the_truth_by_the_expected_pixe
     assert box[1] == pytest.approx(150.0)
 
 
+@pytest.mark.parametrize('pan', [0.0, 0.4, -0.5])
+def test_a_pan_step_moves_the_truth_as_far_as_camera_info_says_wherever_the_window_is(world, pan) -> None:
+    """The loop gain the controller sees is 1 across the frame: fx pixels per radian at the centre."""
+    step = 0.01
+    before = world.geometry.to_output(BOX, HeadState(pan=pan, zoom=2.0))[0]
+    after = world.geometry.to_output(BOX, HeadState(pan=pan + step, zoom=2.0))[0]
+    fx = CAMERA.intrinsics(2.0)[0]
+    assert after - before == pytest.approx(fx * step)
+    assert math.atan((after - before) / fx) == pytest.approx(step, rel=1e-4)
+
+
 def test_tilt_down_moves_the_window_down_and_the_truth_up(world) -> None:
     state = HeadState(tilt=0.1)
-    shift = world.geometry.focal_px * math.tan(0.1)
+    shift = world.geometry.focal_px * 0.1
     assert world.geometry.window(state)[1] == pytest.approx(180.0 + shift)
     assert world.render(state, 0.0).box_xywh[1] == pytest.approx(150.0 - shift)
 

@@ -1,12 +1,15 @@
 """A digital PTZ camera over real video: a window into each recorded frame (no ROS here).
 
-The recorded frame is taken as the image of a pinhole camera with square pixels and its principal
-point at the frame's centre. The head's optical axis pierces that image plane at the window's centre:
-u = cx - f·tan(pan), v = cy + f·tan(tilt) (REP 103: positive pan turns left, positive tilt down). The
-window's width is `window_fraction` of the frame's at zoom 1 and shrinks as 1/zoom; it is resampled to
-the output size, so the output is the pinhole camera `CameraModel(width, height, hfov_deg)` at that
-zoom (its fx = f·width/window width). Cropping instead of re-projecting is exact for the central ray
-and within a few percent off it for fields of view up to ~60 degrees.
+The window's width is `window_fraction` of the recorded frame's at zoom 1 and shrinks as 1/zoom; it
+is resampled to the output size and published as the pinhole camera `CameraModel(width, height,
+hfov_deg)` at that zoom. That fixes the recorded frame's focal length f (pixels): the window at zoom 1
+spans hfov_deg, so fx = f·width / window width. The head's pan and tilt move the window's centre by
+f pixels per radian: u = cx - f·pan, v = cy + f·tilt (REP 103: positive pan turns left, positive tilt
+down), the pinhole's own scale at its centre. So a command moves the target in the window as far as
+CameraInfo says it should, wherever the window is in the frame (a tangent mapping would make the loop
+gain grow to 1/cos²(pan) towards the frame's sides). A crop is not a re-projection away from the
+window's centre: at zoom 1 and 60 degrees its edge lies at 33 degrees by the crop, 30 by the pinhole
+(less as zoom narrows the view); the controller drives the target to the centre, where both agree.
 
 The edge rule: the window never leaves the frame. The head meets an end stop there: the window's
 centre is held where the window touches the edge and the rate pushing outwards drops to zero (as the
@@ -68,12 +71,12 @@ class WindowGeometry:
     def centre(self, pan: float, tilt: float) -> Tuple[float, float]:
         """Frame pixel on the head's optical axis (not limited to the frame)."""
         f = self.focal_px
-        return self.frame_width / 2.0 - f * math.tan(pan), self.frame_height / 2.0 + f * math.tan(tilt)
+        return self.frame_width / 2.0 - f * pan, self.frame_height / 2.0 + f * tilt
 
     def pose(self, u: float, v: float) -> Tuple[float, float]:
         """Pan and tilt that put frame pixel (u, v) on the optical axis."""
         f = self.focal_px
-        return math.atan((self.frame_width / 2.0 - u) / f), math.atan((v - self.frame_height / 2.0) / f)
+        return (self.frame_width / 2.0 - u) / f, (v - self.frame_height / 2.0) / f
 
     def centre_limits(self, zoom: float) -> Tuple[Tuple[float, float], Tuple[float, float]]:
         """Range of the window's centre, (u_min, u_max) and (v_min, v_max), that keeps it in the frame."""
