@@ -1,17 +1,18 @@
-"""The default model and how it is made: pretrained backbones, the training crop, fine-tuning, the node."""
+"""The default model and how it is made: pretrained backbones, the training crop, fine-tuning.
+
+tracker_node on it, without weights: test_tracker_node_streams.py.
+"""
 import numpy as np
 import pytest
 import torch
 
-from conftest import SEQUENCES, SHARED, require
+from conftest import SHARED, require
 from siamtpn_core.checkpoint import DEFAULT_MODEL, load_state_dict
 from siamtpn_core.errors import CheckpointError
-from siamtpn_core.evaluation.metrics import iou
 from siamtpn_core.models.config import PRESETS
 from siamtpn_core.models.pretrained import load_backbone_weights
 from siamtpn_core.models.siamtpn import SiamTPN
 from siamtpn_core.preprocessing import sample_target
-from siamtpn_core.sequences import groundtruth_array, list_frames, read_rgb
 from siamtpn_core.training.datasets import Got10k, Procedural
 from siamtpn_core.training.losses import siamtpn_loss
 from siamtpn_core.training.pairs import crop_pair_frame, PairProcessor, PairSettings, collate
@@ -131,31 +132,3 @@ def test_default_model_is_shipped_small_and_loads() -> None:
     assert DEFAULT_MODEL.stat().st_size <= 20 * 2 ** 20
     state, config = load_state_dict(str(DEFAULT_MODEL))
     assert config and state
-
-
-def test_tracker_node_without_weights_tracks_a_real_sequence(ros_env) -> None:
-    from tracker_harness import encode, TrackerUnderTest
-    sequence = require(SEQUENCES / 'otb_crossing', 'real evaluation sequence')
-    frames = [read_rgb(p) for p in list_frames(sequence)[:21]]
-    truth = groundtruth_array(sequence / 'groundtruth.txt')[:21]
-    node = TrackerUnderTest(ros_env, None, backend='auto', precision='auto', score_threshold=0.3)  # defaults
-    timings = node.timings
-    try:
-        node.publish(encode(frames[0], 'bgr8'), wait_timing=False)
-        ok, reason = node.set_target([float(v) for v in truth[0]])
-        assert ok, reason
-        boxes = []
-        for frame in frames[1:]:
-            count = len(node.detections)
-            node.publish(encode(frame, 'bgr8'))
-            assert node.client.spin_until(lambda: len(node.detections) > count, 10), 'frame without detection'
-            boxes.append(node.last_box())
-    finally:
-        output = node.close()
-    # the node names the installed copy of the default model
-    assert 'loading the default model' in output and DEFAULT_MODEL.name in output
-    chosen = {kv.key: kv.value for kv in timings[-1].status[0].values}
-    assert f"running {chosen['backend']} {chosen['precision']}" in output
-    corners = np.array([(cx - w / 2, cy - h / 2, w, h) for cx, cy, w, h in boxes])
-    overlaps = iou(corners, truth[1:])
-    assert (overlaps >= 0.5).mean() >= 0.75, f'IoU per frame: {np.round(overlaps, 2)}'

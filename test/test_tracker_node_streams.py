@@ -1,4 +1,4 @@
-"""tracker_node launched per test (launch_pytest): real frames, compressed input, fast streams, bad weights.
+"""tracker_node launched per test (launch_pytest): real frames, default model, compressed, fast, bad weights.
 
 Each test is a generator: the part before `yield` runs while launch drives the node, the part after
 once launch has shut it down (its exit code and whole output known).
@@ -10,11 +10,13 @@ from sensor_msgs.msg import CompressedImage
 
 import launch_helpers  # first: it skips the module where launch_pytest is not installed
 import launch_pytest
-from conftest import SEQUENCES
+from conftest import require, SEQUENCES
 from launch_helpers import LaunchedNode, LaunchedTracker
 from ros_harness import moving_square_sequence
 from siamtpn_core import Tracker
-from siamtpn_core.sequences import read_groundtruth, read_rgb
+from siamtpn_core.checkpoint import DEFAULT_MODEL
+from siamtpn_core.evaluation.metrics import iou
+from siamtpn_core.sequences import groundtruth_array, list_frames, read_groundtruth, read_rgb
 from tracker_harness import encode, expected_centre_size
 
 FRAMES, BOXES = moving_square_sequence(8)
@@ -23,8 +25,7 @@ REAL_SEQUENCE = SEQUENCES / 'otb_crossing'
 
 @launch_pytest.fixture
 def reference_tracker(ros_env, reference_checkpoint):
-    if not REAL_SEQUENCE.exists():
-        pytest.skip(f'{REAL_SEQUENCE} absent (../shared)')
+    require(REAL_SEQUENCE, 'real evaluation sequence')
     return launch_helpers.isolated(ros_env, launch_helpers.tracker(reference_checkpoint))
 
 
@@ -46,6 +47,43 @@ def test_real_sequence_boxes_equal_core(reference_tracker, reference_checkpoint)
         node.close()
     yield
     reference_tracker[1].assert_stopped_on_sigint()
+
+
+@launch_pytest.fixture
+def default_model_tracker(ros_env):
+    require(REAL_SEQUENCE, 'real evaluation sequence')
+    node = launch_helpers.tracker(None, backend='auto', precision='auto', score_threshold=0.3)  # defaults
+    return launch_helpers.isolated(ros_env, node)
+
+
+@pytest.mark.launch(fixture=default_model_tracker)
+def test_tracker_node_without_weights_tracks_a_real_sequence(default_model_tracker) -> None:
+    sequence = REAL_SEQUENCE
+    frames = [read_rgb(p) for p in list_frames(sequence)[:21]]
+    truth = groundtruth_array(sequence / 'groundtruth.txt')[:21]
+    node = LaunchedTracker(default_model_tracker[1])
+    timings = node.timings
+    try:
+        node.publish(encode(frames[0], 'bgr8'), wait_timing=False)
+        ok, reason = node.set_target([float(v) for v in truth[0]])
+        assert ok, reason
+        boxes = []
+        for frame in frames[1:]:
+            count = len(node.detections)
+            node.publish(encode(frame, 'bgr8'))
+            assert node.client.spin_until(lambda: len(node.detections) > count, 10), 'frame without detection'
+            boxes.append(node.last_box())
+    finally:
+        node.close()
+    yield
+    output = default_model_tracker[1].assert_stopped_on_sigint()
+    # the node names the installed copy of the default model
+    assert 'loading the default model' in output and DEFAULT_MODEL.name in output
+    chosen = {kv.key: kv.value for kv in timings[-1].status[0].values}
+    assert f"running {chosen['backend']} {chosen['precision']}" in output
+    corners = np.array([(cx - w / 2, cy - h / 2, w, h) for cx, cy, w, h in boxes])
+    overlaps = iou(corners, truth[1:])
+    assert (overlaps >= 0.5).mean() >= 0.75, f'IoU per frame: {np.round(overlaps, 2)}'
 
 
 @launch_pytest.fixture
