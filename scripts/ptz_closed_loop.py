@@ -26,7 +26,7 @@ from siamtpn_ros.common.launching import isolated_ros_environment
 from siamtpn_ros.ptz.ptz_scene import CameraModel
 from siamtpn_ros.ptz.sequence_loop import (DETECTORS, plot_sequence_runs, recorded_frames, run_sequence_loop,
                                            sequence_metrics, sim_parameters)
-from siamtpn_ros.ptz.video_sources import open_source
+from siamtpn_ros.ptz.video_sources import is_bag, open_source
 from siamtpn_ros.ptz.video_world import VideoWorld
 
 RUNS = {'slow': 1.0, 'fast': 2.5}
@@ -72,8 +72,12 @@ def main() -> int:
 
 
 def windowed_sequences(root: str, only: List[str]) -> Dict[str, VideoWorld]:
-    """Open the sequences under `root` whose frames hold the window at zoom 1 without upscaling it."""
-    folders = sorted(p for p in pathlib.Path(root).iterdir() if (p / 'groundtruth.txt').is_file())
+    """Open the recordings under `root` (frame folders with ground truth, bags) large enough for the window.
+
+    Large enough: the window at zoom 1 needs no upscaling.
+    """
+    folders = sorted(p for p in pathlib.Path(root).iterdir()
+                     if (p / 'groundtruth.txt').is_file() or is_bag(str(p)))
     worlds = {}
     for folder in folders:
         if only and folder.name not in only:
@@ -87,6 +91,9 @@ def windowed_sequences(root: str, only: List[str]) -> Dict[str, VideoWorld]:
             width, height = world.source.frame_size
             print(f'  {folder.name}: skipped, {width}x{height} is too small for a {CAMERA.width} px window '
                   'at half its width')
+            continue
+        if world.source.box(0) is None:
+            print(f'  {folder.name}: skipped, no ground-truth box on its first frame')
             continue
         worlds[folder.name] = world
     return worlds
