@@ -173,7 +173,7 @@ def main(args: Optional[List[str]] = None) -> int:
     argv = sys.argv if args is None else args
     if '--help' in argv or '-h' in argv:
         print('usage: ptz_sim_node --ros-args [-p seed:=7] [-p target_speed:=1.0] '
-              '[-r cmd:=/ptz_controller_node/cmd]')
+              '[-p sequence:=DIR_OR_BAG -p rate_hz:=10.0] [-r cmd:=/ptz_controller_node/cmd]')
         print(__doc__)
         print('parameters: ' + ', '.join(DEFAULTS))
         return 0
