@@ -17,7 +17,8 @@ pytest.importorskip('launch_pytest', reason='launch_pytest is not installed (a s
                     'scripts/setup_env.sh installs it from ../shared/vendor/ros2-jazzy when that is there)')
 
 from launch import LaunchDescription  # noqa: E402 (only once launch_pytest is known to be there)
-from launch.actions import GroupAction, RegisterEventHandler, SetEnvironmentVariable  # noqa: E402
+from launch.actions import ExecuteProcess, GroupAction, RegisterEventHandler  # noqa: E402
+from launch.actions import SetEnvironmentVariable  # noqa: E402
 from launch.actions import UnsetEnvironmentVariable  # noqa: E402
 from launch.event_handlers import OnProcessExit, OnShutdown  # noqa: E402
 from launch_pytest.actions import ReadyToTest  # noqa: E402
@@ -37,10 +38,15 @@ class LaunchedNode:
     """One of the package's executables as a launch_ros Node, and what launch saw of it."""
 
     def __init__(self, executable: str, parameters: Optional[Dict[str, object]] = None,
-                 remaps: Sequence[Tuple[str, str]] = ()) -> None:
+                 remaps: Sequence[Tuple[str, str]] = (), cmd: Optional[List[str]] = None) -> None:
+        """`cmd`, if given, runs that command (a helper node of the tests) instead of `executable`."""
         self.executable = executable
-        self.action = Node(package='siamtpn_ros', executable=executable, parameters=[dict(parameters or {})],
-                           remappings=list(remaps), cached_output=True, sigterm_timeout=str(SIGINT_GRACE_S))
+        options = dict(cached_output=True, sigterm_timeout=str(SIGINT_GRACE_S))
+        if cmd is None:
+            self.action = Node(package='siamtpn_ros', executable=executable,
+                               parameters=[dict(parameters or {})], remappings=list(remaps), **options)
+        else:
+            self.action = ExecuteProcess(cmd=cmd, name=executable, **options)
         self.shutdown_at: Optional[float] = None  # when launch began to shut down (monotonic)
         self.exited_at: Optional[float] = None
 

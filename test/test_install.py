@@ -1,9 +1,8 @@
-"""A broken install is caught here: executables, ament index, share files, vision_msgs, DDS."""
+"""A broken install is caught here: executables, ament index, share files, vision_msgs."""
 import ast
 import json
 import subprocess
 import sys
-import time
 
 import pytest
 
@@ -74,52 +73,6 @@ def test_launch_files_start_installed_nodes_with_installed_configs(name, nodes, 
     description = PythonLaunchDescriptionSource(str(launch_file)).get_launch_description(LaunchContext())
     started = {getattr(e, 'node_executable', None) for e in description.entities}
     assert nodes <= started
-
-
-def test_detection_and_image_round_trip_between_processes(ros_env: dict) -> None:
-    import numpy as np
-    import rclpy
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import Image
-    from vision_msgs.msg import Detection2D, ObjectHypothesisWithPose
-
-    echo = subprocess.Popen([sys.executable, str(ROOT / 'test' / 'helpers' / 'echo_node.py')], env=ros_env)
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node('roundtrip_test', context=context)
-    try:
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        got = {}
-        node.create_subscription(Detection2D, 'pong/detection', lambda m: got.setdefault('det', m), qos)
-        node.create_subscription(Image, 'pong/image', lambda m: got.setdefault('img', m), qos)
-        det_pub = node.create_publisher(Detection2D, 'ping/detection', qos)
-        img_pub = node.create_publisher(Image, 'ping/image', qos)
-        det = Detection2D(id='target-7')
-        det.header.frame_id = 'camera'
-        det.header.stamp.sec = 1234
-        det.bbox.center.position.x, det.bbox.center.position.y = 320.5, 240.25
-        det.bbox.size_x, det.bbox.size_y = 40.0, 80.0
-        hyp = ObjectHypothesisWithPose()
-        hyp.hypothesis.class_id, hyp.hypothesis.score = 'person', 0.875
-        det.results.append(hyp)
-        pixels = np.random.default_rng(1).integers(0, 256, (480, 640, 3), dtype=np.uint8)
-        img = Image(height=480, width=640, encoding='bgr8', step=640 * 3, data=pixels.tobytes())
-        executor = rclpy.executors.SingleThreadedExecutor(context=context)
-        executor.add_node(node)
-        deadline = time.monotonic() + 30
-        while len(got) < 2 and time.monotonic() < deadline:
-            det_pub.publish(det)
-            img_pub.publish(img)
-            executor.spin_once(timeout_sec=0.2)
-        assert 'det' in got and 'img' in got, f'echo did not answer in 30 s (got {sorted(got)})'
-        assert got['det'] == det
-        echoed = np.frombuffer(bytes(got['img'].data), np.uint8).reshape(480, 640, 3)
-        assert np.array_equal(echoed, pixels) and got['img'].encoding == 'bgr8'
-    finally:
-        node.destroy_node()
-        rclpy.shutdown(context=context)
-        echo.terminate()
-        echo.wait(timeout=20)
 
 
 def test_style_flake8_and_pep257_on_whole_tree() -> None:
