@@ -13,6 +13,9 @@ def start_node(name: str, env: dict, parameters: Dict[str, object], remaps: Opti
                log_path: Optional[str] = None) -> subprocess.Popen:
     """Start an installed executable of the package, as `ros2 run` would, in its own process.
 
+    Only for what launch cannot do (test_node_shutdown signals the node itself); node tests that talk
+    to a node use launch_pytest fixtures (launch_helpers).
+
     Output goes to a pipe, or to `log_path` for nodes that may print more than a pipe holds before
     the test reads it (a full pipe would block the node).
     """

@@ -14,6 +14,7 @@ from siamtpn_ros.bags.bag_io import detection_box, read_messages, stamp_ns
 MODEL = DEFAULT_MODEL
 
 
+# Not launch_pytest: scripts/demo.py starts its nodes itself, run as a user runs it, and that is under test.
 @pytest.fixture(scope='module')
 def demo(tmp_path_factory, ros_env):
     if not MODEL.is_file():

@@ -78,6 +78,7 @@ CASES = [(signal.SIGTERM, state) for state in sorted(STATES)] + \
     [(signal.SIGINT, 'tracking'), (signal.SIGINT, 'mid_frame')]
 
 
+# Harness, not launch: each case signals the node's pid at a chosen moment and times the exit to the ms.
 @pytest.mark.parametrize('repeat', range(REPEATS))
 @pytest.mark.parametrize('signum, state', CASES, ids=[f'{s.name}-{state}' for s, state in CASES])
 def test_node_exits_promptly_with_code_zero(ros_env, project_checkpoint, signum, state, repeat):

@@ -7,6 +7,7 @@ from siamtpn_ros.ptz.closed_loop import centring_errors, run_oracle_loop
 RATE_HZ, TIMEOUT_S, MAX_RATE, ZOOM_MAX_RATE = 20.0, 0.4, 1.5, 0.5
 
 
+# Not launch_pytest: run_oracle_loop starts the nodes itself (the demo's runner), and that is under test.
 @pytest.fixture(scope='module')
 def loop(ros_env, tmp_path_factory):
     sim = {'seed': 3, 'target_speed': 1.0, 'start_offset_deg': 6.0, 'width': 480, 'height': 270}

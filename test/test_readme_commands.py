@@ -35,6 +35,7 @@ def readme_command(prefix: str) -> str:
     raise AssertionError(f'no README command starts with {prefix!r}')
 
 
+# Not launch_pytest: the README's own `ros2 run` and `ros2 launch` lines, as a user types them, are tested.
 @pytest.fixture()
 def cli(ros_env, tmp_path):
     """Run README commands with the real ros2; yields a helper object; stops everything at the end."""
