@@ -11,7 +11,24 @@ SHARED = ROOT.parent / 'shared'
 REFERENCE = SHARED / 'reference' / 'official_siamtpn'
 SEQUENCES = SHARED / 'data' / 'sequences'
 VENV = pathlib.Path(sys.prefix)
-EXECUTABLES = VENV / 'lib' / 'siamtpn_ros'
+
+
+def _executables() -> pathlib.Path:
+    """Return the installed lib/siamtpn_ros: in this Python's prefix (the venv), else the ament index's.
+
+    The second is the case under `colcon test`, where the package is in the workspace's install/.
+    """
+    local = VENV / 'lib' / 'siamtpn_ros'
+    if local.is_dir():
+        return local
+    try:
+        from ament_index_python.packages import get_package_prefix
+        return pathlib.Path(get_package_prefix('siamtpn_ros')) / 'lib' / 'siamtpn_ros'
+    except (ImportError, LookupError):  # not installed at all: the tests that need it say so
+        return local
+
+
+EXECUTABLES = _executables()
 # One DDS domain per test session, so parallel sessions on one machine never hear each other.
 DOMAIN_ID = str(10 + os.getpid() % 90)
 
