@@ -8,8 +8,9 @@ nodes. What launch saw of each node (pid, output, exit code, how long it took to
 """
 import asyncio
 import functools
+import os
 import time
-from typing import Callable, Dict, List, Optional, Sequence, Tuple, TypeVar
+from typing import Callable, Dict, List, Optional, Sequence, Tuple, TypeVar, Union
 
 import pytest
 
@@ -27,6 +28,8 @@ from launch_ros.actions import Node  # noqa: E402
 from tracker_harness import tracker_parameters, TrackerClient  # noqa: E402
 
 T = TypeVar('T')
+# What a launch fixture returns: its launch description, then the LaunchedNodes (and anything the test needs).
+LaunchFixture = Tuple[LaunchDescription, ...]
 # What each launched process gets from the test's isolated environment (conftest.ros_env).
 ISOLATION = ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'FASTRTPS_DEFAULT_PROFILES_FILE', 'ROS_HOME',
              'PYTHONUNBUFFERED')
@@ -100,7 +103,7 @@ class LaunchedNode:
         return output
 
 
-def isolated(ros_env: dict, *nodes: LaunchedNode) -> Tuple[LaunchDescription, ...]:
+def isolated(ros_env: dict, *nodes: LaunchedNode) -> LaunchFixture:
     """Return a launch fixture's value: the description starting `nodes` in `ros_env`'s domain, the nodes.
 
     The environment is set in a scope of its own, so it reaches the launched processes and nothing else.
@@ -112,7 +115,7 @@ def isolated(ros_env: dict, *nodes: LaunchedNode) -> Tuple[LaunchDescription, ..
     return (description, *nodes)
 
 
-def tracker(weights, **parameters) -> LaunchedNode:
+def tracker(weights: Optional[Union[str, os.PathLike]], **parameters) -> LaunchedNode:
     """Return tracker_node with the tracker tests' parameters (`tracker_parameters`), fed on /test/image."""
     return LaunchedNode('tracker_node', tracker_parameters(weights, **parameters),
                         remaps=[('image', '/test/image')])

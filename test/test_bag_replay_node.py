@@ -1,5 +1,6 @@
 """seq2bag -> bag_replay -> evaluate through a tracker_node launched by launch_pytest: the core's boxes."""
 import json
+import pathlib
 
 import cv2
 import pytest
@@ -14,7 +15,7 @@ from tracker_harness import tracker_parameters
 
 
 @launch_pytest.fixture
-def camera_tracker(ros_env, project_checkpoint):
+def camera_tracker(ros_env: dict, project_checkpoint: pathlib.Path) -> launch_helpers.LaunchFixture:
     node = LaunchedNode('tracker_node', tracker_parameters(project_checkpoint),
                         remaps=[('image', '/camera/image_raw')])
     return launch_helpers.isolated(ros_env, node)

@@ -1,5 +1,9 @@
 """ptz_controller_node launched for the module (launch_pytest), over DDS: signs, timeout, refusals."""
+import asyncio
+from typing import Iterator, List, Tuple
+
 import pytest
+from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from vision_msgs.msg import Detection2D
@@ -18,7 +22,7 @@ def detection_at(u: float, v: float, node) -> Detection2D:
 
 
 @launch_pytest.fixture(scope='module')
-def controller_launch(ros_env):
+def controller_launch(ros_env: dict) -> launch_helpers.LaunchFixture:
     node = launch_helpers.LaunchedNode('ptz_controller_node', {'timeout_s': 0.3, 'rate_hz': 20.0},
                                        remaps=[('detection', '/ptz_test/detection')])
     return launch_helpers.isolated(ros_env, node)
@@ -27,7 +31,7 @@ def controller_launch(ros_env):
 pytestmark = pytest.mark.launch(fixture=controller_launch)
 
 
-def _connected_client(node: launch_helpers.LaunchedNode):
+def _connected_client(node: launch_helpers.LaunchedNode) -> Tuple[Client, Publisher, List[JointState]]:
     client = Client('ptz_test_client')
     commands = []
     reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
@@ -38,7 +42,8 @@ def _connected_client(node: launch_helpers.LaunchedNode):
 
 
 @pytest.fixture(scope='module')
-def controller(controller_launch, event_loop):
+def controller(controller_launch: launch_helpers.LaunchFixture,
+               event_loop: asyncio.AbstractEventLoop) -> Iterator[Tuple[Client, Publisher, List[JointState]]]:
     client, publisher, commands = launch_helpers.while_launch_runs(event_loop, _connected_client,
                                                                    controller_launch[1])
     yield client, publisher, commands

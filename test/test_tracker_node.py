@@ -1,5 +1,8 @@
 """tracker_node launched once for the module (launch_pytest), driven over DDS: boxes equal siamtpn_core's."""
+import asyncio
+import pathlib
 import time
+from typing import Iterator
 
 import cv2
 import numpy as np
@@ -18,7 +21,7 @@ FRAMES, BOXES = moving_square_sequence(8)
 
 
 @launch_pytest.fixture(scope='module')
-def tracker_launch(ros_env, project_checkpoint):
+def tracker_launch(ros_env: dict, project_checkpoint: pathlib.Path) -> launch_helpers.LaunchFixture:
     return launch_helpers.isolated(ros_env, launch_helpers.tracker(project_checkpoint))
 
 
@@ -53,7 +56,8 @@ def test_raw_encodings_give_core_boxes_bit_identical(ros_env, project_checkpoint
 
 
 @pytest.fixture(scope='module')
-def shared_node(tracker_launch, event_loop):
+def shared_node(tracker_launch: launch_helpers.LaunchFixture,
+                event_loop: asyncio.AbstractEventLoop) -> Iterator[launch_helpers.LaunchedTracker]:
     node = launch_helpers.while_launch_runs(event_loop, launch_helpers.LaunchedTracker, tracker_launch[1])
     yield node
     node.close()

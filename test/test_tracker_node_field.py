@@ -3,6 +3,7 @@
 Each node is started by a launch_pytest fixture; each test is a generator: the part before `yield`
 runs while launch drives the node, the part after once launch has shut it down (exit code, output).
 """
+import pathlib
 import time
 
 import cv2
@@ -45,7 +46,8 @@ def _publish_at(node: TrackerClient, msg, stamp_ns: int) -> dict:
 
 
 @launch_pytest.fixture
-def resolution_change_tracker(ros_env, project_checkpoint):
+def resolution_change_tracker(ros_env: dict,
+                              project_checkpoint: pathlib.Path) -> launch_helpers.LaunchFixture:
     node = launch_helpers.tracker(project_checkpoint, resolution_change_frames=3)
     return launch_helpers.isolated(ros_env, node)
 
@@ -76,7 +78,7 @@ def test_stray_frames_are_refused_and_only_a_persistent_new_shape_ends_the_track
 
 
 @launch_pytest.fixture
-def age_limited_tracker(ros_env, project_checkpoint):
+def age_limited_tracker(ros_env: dict, project_checkpoint: pathlib.Path) -> launch_helpers.LaunchFixture:
     node = launch_helpers.tracker(project_checkpoint, max_frame_age_ms=500.0)
     return launch_helpers.isolated(ros_env, node)
 
@@ -103,7 +105,7 @@ def test_stamps_of_another_clock_are_tracked_and_stale_ones_on_ours_dropped(age_
 
 
 @launch_pytest.fixture
-def sim_time_tracker(ros_env, project_checkpoint):
+def sim_time_tracker(ros_env: dict, project_checkpoint: pathlib.Path) -> launch_helpers.LaunchFixture:
     node = launch_helpers.tracker(project_checkpoint, max_frame_age_ms=500.0, use_sim_time=True)
     return launch_helpers.isolated(ros_env, node)
 
@@ -147,7 +149,7 @@ def _jpeg(rgb: np.ndarray) -> bytes:
 
 
 @launch_pytest.fixture
-def compressed_tracker(ros_env, project_checkpoint):
+def compressed_tracker(ros_env: dict, project_checkpoint: pathlib.Path) -> launch_helpers.LaunchFixture:
     return launch_helpers.isolated(ros_env, launch_helpers.tracker(project_checkpoint, compressed=True))
 
 
@@ -206,7 +208,8 @@ def _compressed_valid() -> list:
 
 
 @launch_pytest.fixture
-def fuzzed_tracker(ros_env, project_checkpoint, compressed):
+def fuzzed_tracker(ros_env: dict, project_checkpoint: pathlib.Path,
+                   compressed: bool) -> launch_helpers.LaunchFixture:
     return launch_helpers.isolated(ros_env, launch_helpers.tracker(project_checkpoint, compressed=compressed))
 
 

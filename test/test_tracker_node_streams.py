@@ -3,6 +3,8 @@
 Each test is a generator: the part before `yield` runs while launch drives the node, the part after
 once launch has shut it down (its exit code and whole output known).
 """
+import pathlib
+
 import cv2
 import numpy as np
 import pytest
@@ -24,7 +26,7 @@ REAL_SEQUENCE = SEQUENCES / 'otb_crossing'
 
 
 @launch_pytest.fixture
-def reference_tracker(ros_env, reference_checkpoint):
+def reference_tracker(ros_env: dict, reference_checkpoint: pathlib.Path) -> launch_helpers.LaunchFixture:
     require(REAL_SEQUENCE, 'real evaluation sequence')
     return launch_helpers.isolated(ros_env, launch_helpers.tracker(reference_checkpoint))
 
@@ -50,7 +52,7 @@ def test_real_sequence_boxes_equal_core(reference_tracker, reference_checkpoint)
 
 
 @launch_pytest.fixture
-def default_model_tracker(ros_env):
+def default_model_tracker(ros_env: dict) -> launch_helpers.LaunchFixture:
     require(REAL_SEQUENCE, 'real evaluation sequence')
     node = launch_helpers.tracker(None, backend='auto', precision='auto', score_threshold=0.3)  # defaults
     return launch_helpers.isolated(ros_env, node)
@@ -87,7 +89,7 @@ def test_tracker_node_without_weights_tracks_a_real_sequence(default_model_track
 
 
 @launch_pytest.fixture
-def compressed_tracker(ros_env, project_checkpoint):
+def compressed_tracker(ros_env: dict, project_checkpoint: pathlib.Path) -> launch_helpers.LaunchFixture:
     return launch_helpers.isolated(ros_env, launch_helpers.tracker(project_checkpoint, compressed=True))
 
 
@@ -121,7 +123,7 @@ def test_compressed_images_give_core_boxes(compressed_tracker, project_checkpoin
 
 
 @launch_pytest.fixture
-def best_effort_tracker(ros_env, project_checkpoint):
+def best_effort_tracker(ros_env: dict, project_checkpoint: pathlib.Path) -> launch_helpers.LaunchFixture:
     node = launch_helpers.tracker(project_checkpoint, image_reliability='best_effort', max_frame_age_ms=0.0)
     return launch_helpers.isolated(ros_env, node)
 
@@ -156,7 +158,7 @@ def test_fast_stream_keeps_up_with_newest_frame(best_effort_tracker):
 
 
 @launch_pytest.fixture
-def missing_weights(ros_env):
+def missing_weights(ros_env: dict) -> launch_helpers.LaunchFixture:
     return launch_helpers.isolated(ros_env, LaunchedNode('tracker_node', {'weights': '/no/such/file.pth'}))
 
 
@@ -170,7 +172,7 @@ def test_missing_weights_exit_non_zero_with_clear_error(missing_weights):
 
 
 @launch_pytest.fixture
-def corrupt_weights(ros_env, tmp_path):
+def corrupt_weights(ros_env: dict, tmp_path: pathlib.Path) -> launch_helpers.LaunchFixture:
     bad = tmp_path / 'corrupt.pth'
     bad.write_bytes(b'PK\x03\x04 garbage')
     return (*launch_helpers.isolated(ros_env, LaunchedNode('tracker_node', {'weights': str(bad)})), bad)
@@ -185,7 +187,8 @@ def test_corrupt_weights_exit_non_zero(corrupt_weights):
 
 
 @launch_pytest.fixture
-def unusable_backend(ros_env, project_checkpoint, backend, precision):
+def unusable_backend(ros_env: dict, project_checkpoint: pathlib.Path, backend: str,
+                     precision: str) -> launch_helpers.LaunchFixture:
     parameters = {'weights': str(project_checkpoint), 'backend': backend, 'precision': precision}
     return launch_helpers.isolated(ros_env, LaunchedNode('tracker_node', parameters))
 
@@ -201,7 +204,8 @@ def test_unusable_backend_or_precision_exit_non_zero(unusable_backend, backend, 
 
 
 @launch_pytest.fixture
-def fast_backend_tracker(ros_env, project_checkpoint, backend, precision):
+def fast_backend_tracker(ros_env: dict, project_checkpoint: pathlib.Path, backend: str,
+                         precision: str) -> launch_helpers.LaunchFixture:
     pytest.importorskip('openvino')
     node = launch_helpers.tracker(project_checkpoint, backend=backend, precision=precision)
     return launch_helpers.isolated(ros_env, node)

@@ -4,7 +4,7 @@ import struct
 import tempfile
 import time
 import zlib
-from typing import Callable, Optional
+from typing import Callable, Optional, Union
 
 import cv2
 import numpy as np
@@ -71,10 +71,12 @@ def as_rgb_seen_by_node(rgb: np.ndarray, encoding: str) -> np.ndarray:
     return rgb
 
 
-def tracker_parameters(weights, **parameters) -> dict:
+def tracker_parameters(weights: Optional[Union[str, os.PathLike]], **parameters) -> dict:
     """Return the parameters the tracker tests start tracker_node with; `weights` None: the default model."""
-    # torch: the exact reference the tests compare boxes with (the node's default is the fastest)
-    return {'backend': 'torch', 'image_reliability': 'reliable', 'score_threshold': 0.0,
+    # torch and the official tracker: the exact reference the tests compare boxes with (the node's
+    # defaults are the fastest backend and the robust mode, tested on their own)
+    return {'backend': 'torch', 'tracker_mode': 'official', 'image_reliability': 'reliable',
+            'score_threshold': 0.0,
             'max_frame_age_ms': 0.0,
             **({} if weights is None else {'weights': str(weights)}), **parameters}
 
