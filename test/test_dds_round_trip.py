@@ -16,7 +16,7 @@ from launch_helpers import LaunchedNode
 
 
 @launch_pytest.fixture
-def echo_launch(ros_env):
+def echo_launch(ros_env: dict) -> launch_helpers.LaunchFixture:
     echo = LaunchedNode('echo_node', cmd=[sys.executable, str(ROOT / 'test' / 'helpers' / 'echo_node.py')])
     return launch_helpers.isolated(ros_env, echo)
 

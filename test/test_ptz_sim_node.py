@@ -14,7 +14,7 @@ RELIABLE = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE)
 
 
 @launch_pytest.fixture(scope='module')
-def sim_launch(ros_env):
+def sim_launch(ros_env: dict) -> launch_helpers.LaunchFixture:
     # A near-still target: it is in view whenever discovery lets the first frames through.
     parameters = {'width': 320, 'height': 180, 'rate_hz': 10.0, 'seed': 2, 'target_speed': 0.02}
     node = launch_helpers.LaunchedNode('ptz_sim_node', parameters)
