@@ -1,4 +1,8 @@
-"""The SiamTPN tracker: inference as the official tracker does it, plus confidence and lost state."""
+"""The SiamTPN tracker: inference as the official tracker does it, plus confidence and lost state.
+
+This is `tracker_mode: official`, the paper's tracker number for number; `siamtpn_core.robust` builds
+the robust mode on top of its search step.
+"""
 import enum
 import math
 from dataclasses import asdict, dataclass, replace
@@ -36,6 +40,7 @@ class TrackState(enum.Enum):
 
     IDLE = 'IDLE'
     TRACKING = 'TRACKING'
+    UNCERTAIN = 'UNCERTAIN'  # robust mode only: on the target perhaps; a PTZ head should hold
     LOST = 'LOST'
 
 
@@ -69,16 +74,26 @@ def class_scores(cls_logits: np.ndarray) -> np.ndarray:
     return 1.0 / (1.0 + np.exp(np.clip(logits[:, 0] - logits[:, 1], -80.0, 80.0)))
 
 
+def windowed(score: np.ndarray, window: np.ndarray, hanning_factor: float) -> np.ndarray:
+    """Return the score map blended with the cosine window, as the official tracker ranks points."""
+    return score * (1.0 - hanning_factor) + window * hanning_factor
+
+
+def box_at(index: int, box_ltrb: np.ndarray, grid: int) -> np.ndarray:
+    """Box (x1, y1, x2, y2 in crop units) predicted at one point of the grid x grid map."""
+    gy, gx = divmod(index, grid)
+    cx, cy = (gx + 0.5) / grid, (gy + 0.5) / grid
+    l, t, r, b = box_ltrb[index].tolist()
+    return np.array([cx - l, cy - t, cx + r, cy + b], dtype=np.float64)
+
+
 def decode_best_box(cls_logits: np.ndarray, box_ltrb: np.ndarray, window: np.ndarray,
                     hanning_factor: float) -> Tuple[np.ndarray, float]:
     """Best point of the windowed score map; returns its box (x1,y1,x2,y2 in crop units) and score."""
     score = class_scores(cls_logits)
-    best = int(np.argmax(score * (1.0 - hanning_factor) + window * hanning_factor))
+    best = int(np.argmax(windowed(score, window, hanning_factor)))
     grid = int(round(math.sqrt(score.size)))
-    gy, gx = divmod(best, grid)
-    cx, cy = (gx + 0.5) / grid, (gy + 0.5) / grid
-    l, t, r, b = box_ltrb[best].tolist()
-    return np.array([cx - l, cy - t, cx + r, cy + b], dtype=np.float64), float(score[best])
+    return box_at(best, box_ltrb, grid), float(score[best])
 
 
 def clip_box(box_xywh: Sequence[float], height: int, width: int, margin: float) -> Tuple[float, ...]:
@@ -118,14 +133,7 @@ class Tracker:
 
         Crop sizes default to the ones the checkpoint's network was built for.
         """
-        if threads is not None:
-            torch.set_num_threads(int(threads))
-        model = load_model(path)
-        sizes = {'search_size': model.config.search_size, 'template_size': model.config.template_size}
-        config = replace(TrackerConfig(), **{**sizes, **settings})
-        engine = create_backend(backend, model, precision, config.template_size, config.search_size,
-                                int(threads or torch.get_num_threads()))
-        return cls(engine, config, model.config)
+        return cls(*load_parts(path, backend, threads, precision, settings))
 
     @property
     def state(self) -> TrackState:
@@ -168,13 +176,19 @@ class Tracker:
         height, width = image.shape[:2]
         prior = self._state if prior_xywh is None else check_box(prior_xywh, (height, width))
         c = self.config
-        crop = self._crop(image, prior, c.search_factor, c.search_size)
-        cls_logits, box_ltrb = self.head_outputs = self.backend.search(crop.patch)
+        crop, (cls_logits, box_ltrb) = self._search(image, prior)
         box, score = decode_best_box(cls_logits, box_ltrb, self._window, c.hanning_factor)
         box_xywh = self._map_back(box, crop.resize_factor, prior)
         self._state = clip_box(box_xywh, height, width, c.min_side)
         recovered = self._update_status(score)
         return TrackResult(self._state, score, self._status, recovered)
+
+    def _search(self, image: np.ndarray, prior: Sequence[float]):
+        """Crop the search region around `prior` and run the network; returns (crop, head outputs)."""
+        c = self.config
+        crop = self._crop(image, prior, c.search_factor, c.search_size)
+        self.head_outputs = self.backend.search(crop.patch)
+        return crop, self.head_outputs
 
     def _map_back(self, box_xyxy: np.ndarray, resize_factor: float,
                   prior: Sequence[float]) -> Tuple[float, float, float, float]:
@@ -200,6 +214,19 @@ class Tracker:
     def settings(self) -> dict:
         """Return the inference settings in force, for logs and timing messages."""
         return {**asdict(self.config), 'backend': self.backend.name, 'precision': self.backend.precision}
+
+
+def load_parts(path: str, backend: str, threads: Optional[int], precision: str,
+               settings: dict) -> Tuple[InferenceBackend, TrackerConfig, SiamTPNConfig]:
+    """Backend, tracker settings and network settings of a checkpoint, as a Tracker takes them."""
+    if threads is not None:
+        torch.set_num_threads(int(threads))
+    model = load_model(path)
+    sizes = {'search_size': model.config.search_size, 'template_size': model.config.template_size}
+    config = replace(TrackerConfig(), **{**sizes, **settings})
+    engine = create_backend(backend, model, precision, config.template_size, config.search_size,
+                            int(threads or torch.get_num_threads()))
+    return engine, config, model.config
 
 
 def load_model(path: str) -> SiamTPN:

@@ -12,6 +12,7 @@ sequence, with success/precision plots. CSRT and KCF need the evaluation extra
 """
 import argparse
 import functools
+import itertools
 import os
 import pathlib
 import sys
@@ -53,17 +54,20 @@ def write_procedural_sequences(folder: pathlib.Path, count: int, length: int = 1
 
 
 def tracker_factories(trackers: Sequence[str], weights: Sequence[Tuple[str, str]], nanotrack_dir: str,
+                      modes: Sequence[str] = ('official',),
                       **settings: object) -> Dict[str, Callable[[], SequenceTracker]]:
-    """Key -> factory for every tracker to run; 'siamtpn' becomes one entry per (label, checkpoint)."""
+    """Key -> factory for every tracker to run; 'siamtpn' becomes one entry per checkpoint and mode."""
     factories: Dict[str, Callable[[], SequenceTracker]] = {}
     for name in trackers:
         if name != 'siamtpn':
             factories[name] = functools.partial(make_tracker, name, nanotrack_dir=nanotrack_dir)
             continue
         single = len(weights) == 1
-        for label, path in weights or [('', '')]:
+        for (label, path), mode in itertools.product(weights or [('', '')], modes):
+            label = ' '.join(part for part in ('' if single else label, '' if mode == 'official' else mode)
+                             if part)
             factories[f'siamtpn:{label}' if label else 'siamtpn'] = functools.partial(
-                make_tracker, 'siamtpn', path, label='' if single else label, **settings)
+                make_tracker, 'siamtpn', path, label=label, mode=mode, **settings)
     return factories
 
 
@@ -139,6 +143,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument('--backend', default='torch', help='SiamTPN inference backend')
     parser.add_argument('--precision', default='fp32', help='SiamTPN inference precision')
     parser.add_argument('--trackers', default=DEFAULT_TRACKERS)
+    parser.add_argument('--tracker-modes', default='official',
+                        help='SiamTPN tracker modes, comma separated: official, robust')
     parser.add_argument('--nanotrack-dir', default='', help='folder with the NanoTrack v2 ONNX files')
     parser.add_argument('--output', default='output/peers')
     args = parser.parse_args(argv)
@@ -155,7 +161,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         parser.error('give --sequences or --procedural N')
     weights = [parse_weights(spec) for spec in args.weights] or [('default', str(DEFAULT_MODEL))]
     names = [t.strip() for t in args.trackers.split(',') if t.strip()]
-    factories = tracker_factories(names, weights, args.nanotrack_dir, backend=args.backend,
+    modes = [m.strip() for m in args.tracker_modes.split(',') if m.strip()]
+    factories = tracker_factories(names, weights, args.nanotrack_dir, modes, backend=args.backend,
                                   precision=args.precision)
     os.makedirs(args.output, exist_ok=True)
     try:

@@ -31,10 +31,13 @@ class SequenceTracker:
 class SiamTPNSequenceTracker(SequenceTracker):
     """siamtpn_core's Tracker (one thread): a box for every frame, as OPE expects."""
 
-    def __init__(self, weights: str, name: str = 'SiamTPN', **settings: object) -> None:
-        from ..tracker import Tracker
+    def __init__(self, weights: str, name: str = 'SiamTPN', mode: str = 'official',
+                 **settings: object) -> None:
+        from ..robust import TRACKER_MODES
+        if mode not in TRACKER_MODES:
+            raise TrackerUnavailable(f"tracker mode must be one of {', '.join(TRACKER_MODES)}, not {mode!r}")
         self.name = name
-        self.tracker = Tracker.from_checkpoint(weights, threads=1, **settings)
+        self.tracker = TRACKER_MODES[mode].from_checkpoint(weights, threads=1, **settings)
 
     def init(self, image: np.ndarray, box: Box) -> None:
         self.tracker.init(image, box)
@@ -85,7 +88,7 @@ class OpenCvSequenceTracker(SequenceTracker):
 
 
 def make_tracker(name: str, weights: str = '', nanotrack_dir: str = '', label: str = '',
-                 **settings: object) -> SequenceTracker:
+                 mode: str = 'official', **settings: object) -> SequenceTracker:
     """Create a tracker by name: siamtpn, csrt, kcf, mil or nanotrack.
 
     A SiamTPN tracker reports itself as 'SiamTPN (label)' when `label` is given; `settings` go to
@@ -97,7 +100,8 @@ def make_tracker(name: str, weights: str = '', nanotrack_dir: str = '', label: s
             raise TrackerUnavailable('SiamTPN needs --weights')
         if not os.path.isfile(weights):
             raise TrackerUnavailable(f'SiamTPN weights not found: {weights}')
-        return SiamTPNSequenceTracker(weights, f'SiamTPN ({label})' if label else 'SiamTPN', **settings)
+        return SiamTPNSequenceTracker(weights, f'SiamTPN ({label})' if label else 'SiamTPN', mode,
+                                      **settings)
     if name in ('csrt', 'kcf', 'mil', 'nanotrack'):
         return OpenCvSequenceTracker(name, nanotrack_dir)
     raise TrackerUnavailable(f'unknown tracker {name!r}')

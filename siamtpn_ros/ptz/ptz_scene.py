@@ -14,6 +14,7 @@ from typing import List, Optional, Tuple
 import cv2
 import numpy as np
 
+from siamtpn_core.robust.ego_motion import camera_axes, direction
 from siamtpn_core.synthetic import (clip_to_frame, paste_sprite, random_sprite, random_texture, SmoothPath,
                                     Sprite)
 
@@ -82,20 +83,6 @@ class PtzHead:
 
 def _clamp(value: float, limit: float) -> float:
     return max(-limit, min(limit, value))
-
-
-def direction(azimuth: np.ndarray, elevation: np.ndarray) -> np.ndarray:
-    """Return unit vectors (..., 3) for world angles."""
-    ce = np.cos(elevation)
-    return np.stack([ce * np.cos(azimuth), ce * np.sin(azimuth), np.sin(elevation)], axis=-1)
-
-
-def camera_axes(pan: float, tilt: float) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Forward, right and down unit vectors of the camera for a head pose."""
-    forward = direction(np.float64(pan), np.float64(-tilt))
-    right = np.array([math.sin(pan), -math.cos(pan), 0.0])
-    down = np.cross(forward, right)
-    return forward, right, down
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,286 @@
+"""`tracker_mode: robust`: the official search step with a trusted state, re-detection and more.
+
+Distractor handling and the camera's own motion come with it too, each switchable.
+
+Per frame: move the estimate by the head's rotation and zoom (ego-motion), predict the box with a
+constant-velocity filter, search there with the network, take the map's distinct peaks, choose among
+them by score, motion and appearance (template colours against remembered look-alikes), judge the
+state from several frames' evidence and, while LOST, sweep the frame tile by tile until the template
+is found again and confirmed.
+"""
+import math
+from dataclasses import dataclass, field
+from typing import List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from ..errors import NotInitializedError
+from ..tracker import (box_at, class_scores, clip_box, load_parts, Tracker, TrackResult, TrackState,
+                       windowed)
+from ..validation import check_box, check_image
+from .candidates import appearance, Candidate, peak_indices, similarity
+from .ego_motion import CameraView, transfer_box
+from .motion import BoxMotion
+from .quality import FrameEvidence, QualitySettings, TrackQuality
+from .redetection import RedetectionSchedule
+
+Box = Tuple[float, float, float, float]
+CameraMotion = Tuple[CameraView, CameraView]  # the views of the previous and of this frame
+
+
+@dataclass(frozen=True)
+class RobustConfig:
+    """The robust mode's mechanisms (each switchable) and their settings."""
+
+    motion: bool = True          # search around a constant-velocity prediction, gate peaks by it
+    distractors: bool = True     # choose peaks by appearance too, remember look-alikes
+    redetect: bool = True        # while LOST, sweep the frame with the stored template
+    ego_motion: bool = True      # move the prior by the head's own rotation and zoom
+    size_rate: float = 0.6       # weight of a confident frame's size (times its score)
+    candidates: int = 3          # peaks considered per frame
+    gate_sides: float = 1.0      # motion gate width, in target sides
+    min_similarity: float = 0.5  # appearance (Bhattacharyya) below which a box does not look right
+    distractor_weight: float = 0.5
+    max_distractors: int = 8
+    reacquire_score: float = 0.5
+    quality: QualitySettings = field(default_factory=QualitySettings)
+
+
+@dataclass
+class _Memory:
+    """What the tracker keeps of the target's look."""
+
+    template: Optional[np.ndarray]
+    recent: Optional[np.ndarray]
+    distractors: List[np.ndarray] = field(default_factory=list)
+
+    def likeness(self, signature: Optional[np.ndarray], weight: float) -> Tuple[float, float]:
+        """(similarity to the target, that similarity less `weight` x the closest look-alike's)."""
+        own = max(similarity(self.template, signature), similarity(self.recent, signature))
+        rival = max((similarity(d, signature) for d in self.distractors), default=0.0)
+        return own, own - weight * rival
+
+
+class RobustTracker(Tracker):
+    """The official network and crops, with the robust mode's decisions around them."""
+
+    def __init__(self, backend, config, network_config=None, robust: RobustConfig = RobustConfig()) -> None:
+        super().__init__(backend, config, network_config)
+        self.robust = robust
+        self._grid = self.network_config.feature_size(config.search_size)
+        self._motion: Optional[BoxMotion] = None
+        self._quality = TrackQuality()
+        self._memory = _Memory(None, None)
+        self._schedule: Optional[RedetectionSchedule] = None
+        self._confirming: Optional[Box] = None
+        self._rivals: List[Tuple[Candidate, float]] = []
+
+    @classmethod
+    def from_checkpoint(cls, path: str, backend: str = 'torch', threads: Optional[int] = 1,
+                        precision: str = 'fp32', robust: RobustConfig = RobustConfig(),
+                        **settings: object) -> 'RobustTracker':
+        """Load a checkpoint as Tracker.from_checkpoint does, in robust mode."""
+        return cls(*load_parts(path, backend, threads, precision, settings), robust=robust)
+
+    def init(self, image: np.ndarray, box_xywh: Sequence[float]) -> None:
+        """Take the template and its colours; forget motion, look-alikes and any re-detection."""
+        super().init(image, box_xywh)
+        signature = appearance(np.asarray(image), self._state)
+        self._memory = _Memory(signature, signature)
+        self._motion = BoxMotion(self._state)
+        self._quality.reset()
+        self._schedule = self._confirming = None
+
+    def reset(self) -> None:
+        """Forget the target."""
+        super().reset()
+        self._motion, self._schedule, self._confirming = None, None, None
+
+    def rescale(self, scale_x: float, scale_y: float) -> None:
+        """Follow a change of image resolution."""
+        super().rescale(scale_x, scale_y)
+        if self._motion is not None:
+            self._motion = BoxMotion(self._state)
+
+    def track(self, image: np.ndarray, prior_xywh: Optional[Sequence[float]] = None,
+              camera_motion: Optional[CameraMotion] = None) -> TrackResult:
+        """Locate the target; `camera_motion` (previous view, this view) moves the prior first."""
+        if self._state is None:
+            raise NotInitializedError('track() called before init()')
+        image = check_image(image)
+        height, width = image.shape[:2]
+        if camera_motion is not None and self.robust.ego_motion:
+            self._follow_camera(*camera_motion)
+        if self._status is TrackState.LOST and self.robust.redetect and prior_xywh is None:
+            return self._redetect(image)
+        predicted = self._motion.predict() if self.robust.motion else self._state
+        prior = predicted if prior_xywh is None else check_box(prior_xywh, (height, width))
+        prior = clip_box(prior, height, width, self.config.min_side)
+        candidates = self._candidates(image, prior)
+        chosen, evidence = self._choose(image, candidates, predicted)
+        state = self._quality.update(evidence, self._quality_settings())
+        return self._conclude(image, chosen, evidence, state)
+
+    # --- one search ------------------------------------------------------------------------
+    def _candidates(self, image: np.ndarray, prior: Sequence[float]) -> List[Candidate]:
+        crop, (cls_logits, box_ltrb) = self._search(image, prior)
+        score = class_scores(cls_logits)
+        ranked = windowed(score, self._window, self.config.hanning_factor)
+        count = self.robust.candidates if (self.robust.motion or self.robust.distractors) else 1
+        height, width = image.shape[:2]
+        out = []
+        for index in peak_indices(ranked, self._grid, count, min_ratio=0.3):
+            box = self._map_back(box_at(index, box_ltrb, self._grid), crop.resize_factor, prior)
+            out.append(Candidate(index, float(score[index]), float(ranked[index]),
+                                 clip_box(box, height, width, self.config.min_side)))
+        return out
+
+    def _choose(self, image: np.ndarray, candidates: List[Candidate],
+                predicted: Sequence[float]) -> Tuple[Candidate, FrameEvidence]:
+        side = math.sqrt(predicted[2] * predicted[3])
+        values, own = [], []
+        for candidate in candidates:
+            gate = self._gate(candidate.box_xywh, predicted, side)
+            if self.robust.distractors:
+                similar, likeness = self._memory.likeness(appearance(image, candidate.box_xywh),
+                                                          self.robust.distractor_weight)
+            else:
+                similar, likeness = 1.0, 1.0
+            values.append(candidate.ranked * gate * max(likeness, 0.01))
+            own.append(similar)
+        best = int(np.argmax(values))
+        chosen = candidates[best]
+        rivals = [v for i, v in enumerate(values) if i != best
+                  and _distance(candidates[i].box_xywh, chosen.box_xywh) > 1.5 * side]
+        evidence = FrameEvidence(score=chosen.score,
+                                 jump=_distance(chosen.box_xywh, predicted) / max(side, 1.0),
+                                 ambiguous=any(v >= 0.7 * values[best] for v in rivals),
+                                 looks_right=own[best] >= self.robust.min_similarity)
+        self._rivals = [(c, own[i]) for i, c in enumerate(candidates)
+                        if i != best and _distance(c.box_xywh, chosen.box_xywh) > 1.5 * side
+                        and c.ranked >= 0.5 * chosen.ranked and own[i] < own[best] - 0.05]
+        return chosen, evidence
+
+    def _gate(self, box: Sequence[float], predicted: Sequence[float], side: float) -> float:
+        if not self.robust.motion:
+            return 1.0
+        sigma = self.robust.gate_sides * side + self._motion.centre_sigma
+        return math.exp(-0.5 * (_distance(box, predicted) / sigma) ** 2)
+
+    def _remember_rivals(self, image: np.ndarray) -> None:
+        """Keep the look of this frame's rival peaks.
+
+        Called on trusted frames only, for rivals that look less like the target than the chosen box:
+        on a wrong object the real target would otherwise be learned as the look-alike.
+        """
+        for candidate, _ in self._rivals:
+            signature = appearance(image, candidate.box_xywh)
+            if signature is not None:
+                self._memory.distractors = (self._memory.distractors + [signature])[
+                    -self.robust.max_distractors:]
+
+    # --- the decision ----------------------------------------------------------------------
+    def _conclude(self, image: np.ndarray, chosen: Candidate, evidence: FrameEvidence,
+                  state: TrackState) -> TrackResult:
+        miss = evidence.score < self._quality_settings().lost_score or not evidence.looks_right
+        if state is TrackState.TRACKING:
+            self._state = self._measured(chosen)
+            self._refresh_look(image)
+            if self.robust.distractors:
+                self._remember_rivals(image)
+        elif state is TrackState.UNCERTAIN and self.robust.motion:
+            # Coast on the prediction, slowing down: an untrusted box must not teach the filter a motion.
+            self._motion.slow_down(0.8)
+            self._state = self._motion.box
+        elif state is TrackState.UNCERTAIN and not miss:
+            self._state = chosen.box_xywh
+        recovered = self._set_status(state, image.shape[:2])
+        return TrackResult(self._state, chosen.score, self._status, recovered)
+
+    def _measured(self, chosen: Candidate) -> Box:
+        """Position from the network, size smoothed over frames."""
+        if self.robust.motion:
+            self._motion.update(chosen.box_xywh, chosen.score, self.robust.size_rate)
+            _, _, w, h = self._motion.box
+        else:
+            rate = min(1.0, self.robust.size_rate * chosen.score)
+            w = (1 - rate) * self._state[2] + rate * chosen.box_xywh[2]
+            h = (1 - rate) * self._state[3] + rate * chosen.box_xywh[3]
+        x, y, cw, ch = chosen.box_xywh
+        return x + cw / 2 - w / 2, y + ch / 2 - h / 2, w, h
+
+    def _refresh_look(self, image: np.ndarray) -> None:
+        signature = appearance(image, self._state)
+        if signature is not None and self._memory.recent is not None:
+            self._memory.recent = 0.9 * self._memory.recent + 0.1 * signature
+
+    def _set_status(self, state: TrackState, frame_hw: Tuple[int, int]) -> bool:
+        recovered = self._status is TrackState.LOST and state is TrackState.TRACKING
+        if state is TrackState.LOST and self._status is not TrackState.LOST:
+            self._schedule = RedetectionSchedule(self._state, frame_hw[1], frame_hw[0],
+                                                 self.config.search_factor)
+            if self._motion is not None:
+                self._motion.stop()  # a lost target's last velocity would carry the search away
+        self._status = state
+        return recovered
+
+    def _quality_settings(self) -> QualitySettings:
+        c = self.config
+        return QualitySettings(**{**self.robust.quality.__dict__, 'track_score': c.score_threshold,
+                                  'lost_after_frames': c.lost_after_frames})
+
+    # --- lost: sweep and confirm --------------------------------------------------------------
+    def _redetect(self, image: np.ndarray) -> TrackResult:
+        height, width = image.shape[:2]
+        prior = self._confirming or self._schedule.next_prior()
+        prior = clip_box(prior, height, width, self.config.min_side)
+        candidates = self._candidates(image, prior)
+        best, look = self._best_match(image, candidates)
+        if best is None:
+            self._confirming = None
+            return TrackResult(self._state, candidates[0].score, self._status, False)
+        if self._confirming is None or _distance(best.box_xywh, self._confirming) > 0.5 * math.sqrt(
+                self._confirming[2] * self._confirming[3]):
+            self._confirming = best.box_xywh
+            return TrackResult(self._state, best.score, self._status, False)
+        return self._reacquire(image, best)
+
+    def _best_match(self, image: np.ndarray, candidates: List[Candidate]):
+        """Return the candidate that scores and looks like the target, or (None, 0)."""
+        found = []
+        for candidate in candidates:
+            if candidate.score < self.robust.reacquire_score:
+                continue
+            similar, likeness = self._memory.likeness(appearance(image, candidate.box_xywh),
+                                                      self.robust.distractor_weight)
+            if not self.robust.distractors or similar >= self.robust.min_similarity:
+                found.append((candidate.score * max(likeness, 0.01), candidate))
+        if not found:
+            return None, 0.0
+        value, best = max(found, key=lambda item: item[0])
+        return best, value
+
+    def _reacquire(self, image: np.ndarray, best: Candidate) -> TrackResult:
+        self._state = best.box_xywh
+        self._motion = BoxMotion(self._state)
+        self._quality.reset(best.score)
+        self._schedule = self._confirming = None
+        self._status = TrackState.TRACKING
+        return TrackResult(self._state, best.score, self._status, True)
+
+    # --- the head's motion -------------------------------------------------------------------
+    def _follow_camera(self, before: CameraView, after: CameraView) -> None:
+        moved = transfer_box(self._state, before, after)
+        if moved is None:
+            return
+        self._state = moved
+        if self._motion is not None:
+            self._motion.shift(moved)
+        if self._schedule is not None:
+            self._schedule.last_box = moved
+        if self._confirming is not None:
+            self._confirming = transfer_box(self._confirming, before, after)
+
+
+def _distance(a: Sequence[float], b: Sequence[float]) -> float:
+    return math.hypot(a[0] + a[2] / 2 - b[0] - b[2] / 2, a[1] + a[3] / 2 - b[1] - b[3] / 2)

@@ -1,0 +1,204 @@
+"""The robust tracker mode: each mechanism on constructed cases, and the tracker on scripted scenes."""
+import math
+
+import numpy as np
+import pytest
+
+from siamtpn_core.checkpoint import DEFAULT_MODEL
+from siamtpn_core.robust import CameraView, RobustConfig, RobustTracker, TRACKER_MODES, transfer_box
+from siamtpn_core.robust.candidates import appearance, peak_indices, similarity
+from siamtpn_core.robust.motion import BoxMotion
+from siamtpn_core.robust.quality import FrameEvidence, QualitySettings, TrackQuality
+from siamtpn_core.robust.redetection import RedetectionSchedule, tile_centres
+from siamtpn_core.synthetic import paste_sprite, random_sprite, random_texture
+from siamtpn_core.tracker import Tracker, TrackState
+from siamtpn_ros.ptz.ptz_scene import CameraModel, HeadState, PtzWorld
+
+
+def iou(a, b) -> float:
+    """Intersection over union of two x, y, w, h boxes."""
+    x1, y1 = max(a[0], b[0]), max(a[1], b[1])
+    x2, y2 = min(a[0] + a[2], b[0] + b[2]), min(a[1] + a[3], b[1] + b[3])
+    inter = max(0.0, x2 - x1) * max(0.0, y2 - y1)
+    return inter / (a[2] * a[3] + b[2] * b[3] - inter)
+
+
+def centre(box) -> tuple:
+    """Centre of an x, y, w, h box."""
+    return box[0] + box[2] / 2, box[1] + box[3] / 2
+
+
+@pytest.fixture(scope='module')
+def robust() -> RobustTracker:
+    """The default model in robust mode (torch, one thread)."""
+    return RobustTracker.from_checkpoint(str(DEFAULT_MODEL))
+
+
+# --- ego-motion ----------------------------------------------------------------------------------
+def view(pan: float = 0.0, tilt: float = 0.0, zoom: float = 1.0, camera: CameraModel = CameraModel()):
+    """The simulator camera's view at a head pose."""
+    return CameraView(pan, tilt, *camera.intrinsics(zoom))
+
+
+def test_a_pan_moves_the_centre_by_the_focal_length_times_the_tangent() -> None:
+    before, after = view(pan=0.0), view(pan=0.1)  # turning left: the scene moves right
+    fx, cx, cy = before.fx, before.cx, before.cy
+    moved = transfer_box((cx - 10, cy - 10, 20, 20), before, after)
+    assert centre(moved) == pytest.approx((cx + fx * math.tan(0.1), cy), abs=1e-6)
+    assert moved[2:] == pytest.approx((20, 20))
+
+
+def test_a_tilt_down_moves_the_scene_up_and_a_zoom_scales_about_the_centre() -> None:
+    before = view()
+    tilted = transfer_box((before.cx - 5, before.cy - 5, 10, 10), before, view(tilt=0.05))
+    assert centre(tilted)[1] == pytest.approx(before.cy - before.fy * math.tan(0.05), abs=1e-6)
+    zoomed = transfer_box((before.cx + 40, before.cy - 10, 20, 10), before, view(zoom=2.0))
+    assert centre(zoomed) == pytest.approx((before.cx + 100, before.cy - 10), abs=1e-6)
+    assert zoomed[2:] == pytest.approx((40, 20))
+
+
+def test_the_transfer_agrees_with_the_simulator_for_a_slew_with_tilt_and_zoom() -> None:
+    world = PtzWorld(seed=1, distractors=0)
+    a, b = HeadState(pan=0.3, tilt=0.1, zoom=1.5), HeadState(pan=0.42, tilt=0.02, zoom=2.1)
+    for azimuth, elevation in ((0.35, -0.05), (0.2, -0.15), (0.5, 0.02)):
+        u0, v0 = world.project(a, azimuth, elevation)
+        u1, v1 = world.project(b, azimuth, elevation)
+        moved = transfer_box((u0 - 1, v0 - 1, 2, 2), view(a.pan, a.tilt, a.zoom), view(b.pan, b.tilt, b.zoom))
+        assert centre(moved) == pytest.approx((u1, v1), abs=1e-6)
+
+
+# --- motion, peaks, state, tiles ---------------------------------------------------------------
+def test_the_motion_filter_learns_a_constant_velocity() -> None:
+    motion = BoxMotion((100, 100, 40, 40))
+    for frame in range(1, 15):
+        motion.predict()
+        motion.update((100 + 6 * frame, 100 - 3 * frame, 40, 40), 1.0, 0.5)
+    predicted = motion.predict()
+    assert centre(predicted) == pytest.approx((120 + 6 * 15, 120 - 3 * 15), abs=1.5)
+
+
+def test_peaks_are_distinct_local_maxima_best_first() -> None:
+    yy, xx = np.mgrid[0:20, 0:20]
+
+    def bump(x: int, y: int, width: float) -> np.ndarray:
+        return np.exp(-((xx - x) ** 2 + (yy - y) ** 2) / width)
+    ranked = (bump(5, 6, 4.0) + 0.8 * bump(15, 12, 4.0) + 0.1 * bump(2, 17, 2.0)).reshape(-1)
+    assert peak_indices(ranked, 20, 3, min_ratio=0.3) == [6 * 20 + 5, 12 * 20 + 15]
+    assert peak_indices(ranked, 20, 3, min_ratio=0.05) == [6 * 20 + 5, 12 * 20 + 15, 17 * 20 + 2]
+    assert peak_indices(ranked, 20, 1, min_ratio=0.0) == [6 * 20 + 5]
+
+
+def test_colour_signatures_tell_a_recoloured_look_alike_from_the_target() -> None:
+    rng = np.random.default_rng(3)
+    sprite = random_sprite(rng)
+    look_alike = sprite.recoloured(rng, 0.3)
+    frame = np.full((200, 400, 3), 90, np.uint8)
+    a = paste_sprite(frame, sprite, (100, 100), 80)
+    b = paste_sprite(frame, look_alike, (300, 100), 80)
+    again = np.full((200, 400, 3), 90, np.uint8)
+    c = paste_sprite(again, sprite, (250, 90), 70)
+    own = appearance(frame, a)
+    assert similarity(own, appearance(again, c)) > 0.8
+    assert similarity(own, appearance(frame, b)) < similarity(own, appearance(again, c)) - 0.2
+    assert similarity(own, appearance(frame, (390, 190, 1, 1))) == 0.0  # nothing inside: no signature
+
+
+def test_the_state_needs_several_frames_to_turn_lost_and_distrusts_jumps_and_rivals() -> None:
+    settings = QualitySettings(track_score=0.3, lost_score=0.15, lost_after_frames=3)
+    quality = TrackQuality()
+    good = FrameEvidence(score=0.9, jump=0.1, ambiguous=False, looks_right=True)
+    weak = FrameEvidence(score=0.05, jump=0.1, ambiguous=False, looks_right=True)
+    assert quality.update(good, settings) is TrackState.TRACKING
+    assert [quality.update(weak, settings) for _ in range(3)] == [TrackState.UNCERTAIN, TrackState.UNCERTAIN,
+                                                                  TrackState.LOST]
+    quality.reset()
+    assert quality.update(FrameEvidence(0.9, 2.5, False, True), settings) is TrackState.UNCERTAIN
+    assert quality.update(FrameEvidence(0.9, 0.1, True, True), settings) is TrackState.UNCERTAIN
+    assert quality.update(FrameEvidence(0.9, 0.1, False, False), settings) is TrackState.UNCERTAIN
+    assert quality.update(good, settings) is TrackState.TRACKING
+
+
+def test_redetection_tiles_cover_the_frame_and_alternate_with_the_last_position() -> None:
+    side = 5.0 * 30
+    tiles = tile_centres(1280, 720, side)
+    for x in range(0, 1280, 17):
+        for y in range(0, 720, 17):
+            assert any(abs(x - tx) <= side / 2 and abs(y - ty) <= side / 2 for tx, ty in tiles)
+    schedule = RedetectionSchedule((600, 300, 30, 30), 1280, 720, 5.0)
+    priors = [schedule.next_prior() for _ in range(2 * len(tiles))]
+    assert priors[0::2] == [(600.0, 300.0, 30.0, 30.0)] * len(tiles)
+    assert sorted(centre(p) for p in priors[1::2]) == sorted(tiles)
+    assert schedule.frames_per_sweep == 2 * len(tiles)
+
+
+# --- the tracker on scripted scenes ------------------------------------------------------------
+def scene(count: int, target_at, look_alike_at=None, seed: int = 4, size=(360, 640)):
+    """Frames of a sprite over a texture; `target_at(i)` gives its centre (None: out of sight)."""
+    rng = np.random.default_rng(seed)
+    background = random_texture(rng, *size, shapes=60, shape_scale=60)
+    sprite = random_sprite(rng)
+    look_alike = sprite.recoloured(rng, 0.35)
+    frames, boxes = [], []
+    for i in range(count):
+        frame = background.copy()
+        if look_alike_at is not None:
+            paste_sprite(frame, look_alike, look_alike_at(i), 56)
+        where = target_at(i)
+        boxes.append(None if where is None else paste_sprite(frame, sprite, where, 56))
+        frames.append(frame)
+    return frames, boxes
+
+
+def test_a_target_that_leaves_is_declared_lost_then_found_again_elsewhere(robust) -> None:
+    def target_at(i):
+        if i < 20:
+            return 150 + 4 * i, 180
+        if i < 40:
+            return None  # out of sight
+        return 500, 120  # comes back far from where it left
+    frames, boxes = scene(90, target_at)
+    robust.init(frames[0], boxes[0])
+    states = [robust.track(frame) for frame in frames[1:]]
+    assert all(r.state is TrackState.TRACKING for r in states[:18])
+    gone = [r.state for r in states[20:39]]
+    assert TrackState.LOST in gone and gone[-1] is TrackState.LOST
+    back = [i for i, r in enumerate(states[39:], start=40) if r.recovered]
+    assert back, 'the target was never re-acquired'
+    assert iou(states[back[0] - 1].box_xywh, boxes[back[0]]) > 0.5
+    assert all(iou(r.box_xywh, boxes[i]) > 0.5 for i, r in enumerate(states[back[0]:], start=back[0] + 1))
+    assert back[0] - 40 <= RedetectionSchedule(boxes[19], 640, 360, 5.0).frames_per_sweep + 2
+
+
+def test_a_crossing_look_alike_does_not_take_the_track(robust) -> None:
+    frames, boxes = scene(60, lambda i: (140 + 6 * i, 180), lambda i: (500 - 6 * i, 176))
+
+    def overlaps(tracker) -> list:
+        tracker.init(frames[0], boxes[0])
+        return [iou(tracker.track(frame).box_xywh, boxes[i]) for i, frame in enumerate(frames[1:], start=1)]
+    assert min(overlaps(Tracker(robust.backend, robust.config, robust.network_config))) < 0.1  # it hops
+    assert min(overlaps(robust)) > 0.3
+
+
+def test_a_fast_slew_keeps_the_target_with_the_head_motion_and_loses_it_without(robust) -> None:
+    world = PtzWorld(seed=2, distractors=0, target_speed=0.01)
+    azimuth, elevation, _ = world.target_direction(0.0)
+    # The head jerks 0.25 rad (about 140 px) left and right every frame, past the search window.
+    states = [HeadState(pan=azimuth + 0.25 * (i % 2), tilt=-elevation) for i in range(24)]
+    rendered = [world.render(s, 0.0) for s in states]
+    views = [view(s.pan, s.tilt) for s in states]
+
+    def hits(with_motion: bool) -> int:
+        robust.init(rendered[0].image, rendered[0].box_xywh)
+        results = [robust.track(r.image, camera_motion=(views[i], views[i + 1]) if with_motion else None)
+                   for i, r in enumerate(rendered[1:])]
+        return sum(iou(r.box_xywh, rendered[i].box_xywh) > 0.5 for i, r in enumerate(results, start=1))
+    assert all(r.visible for r in rendered)
+    assert hits(True) == len(rendered) - 1
+    assert hits(False) < (len(rendered) - 1) / 2
+
+
+def test_the_modes_are_the_official_tracker_and_the_robust_one() -> None:
+    assert TRACKER_MODES == {'official': Tracker, 'robust': RobustTracker}
+    tracker = RobustTracker.from_checkpoint(str(DEFAULT_MODEL), robust=RobustConfig(redetect=False),
+                                            score_threshold=0.4)
+    assert tracker.robust.redetect is False and tracker.config.score_threshold == 0.4
