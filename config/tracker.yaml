@@ -14,6 +14,14 @@ tracker_node:
     score_threshold: 0.3      # below: no detection published for that frame
     lost_after_frames: 5      # weak frames in a row before the state turns LOST
     crop: official            # or warp: one affine warp (faster; within a grey level of the official crop)
+    tracker_mode: robust      # robust: trusted state, re-detection, look-alikes, ego-motion;
+                              # official: exactly the paper's tracker (what the equivalence checks use)
+    robust_motion: true       # robust: search around a constant-velocity prediction, gate peaks by it
+    robust_distractors: true  # robust: choose peaks by appearance too, remember look-alikes
+    robust_redetect: true     # robust: while LOST, sweep the frame tile by tile with the stored template
+    ego_motion: true          # robust: shift the search by the head's motion (joint_states + camera_info)
+    pan_joint: pan_joint      # joint names in joint_states (REP 103: pan positive left, tilt positive down)
+    tilt_joint: tilt_joint
     max_frame_age_ms: 500.0   # drop frames older than this; 0 disables (stamps of another clock are never judged)
     max_image_pixels: 16777216  # larger frames are refused (compressed ones before decoding); 0: no limit
     resolution_change_frames: 5  # frames in a row of another shape before the track stops (strays are ignored)

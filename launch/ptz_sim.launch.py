@@ -42,8 +42,9 @@ def generate_launch_description() -> LaunchDescription:
              remappings=[('cmd', '/ptz_controller_node/cmd')]),
         Node(package='siamtpn_ros', executable='tracker_node', name='tracker_node', output='screen',
              parameters=[os.path.join(config, 'tracker.yaml'), {'weights': LaunchConfiguration('weights')}],
-             remappings=[('image', '/camera/image_raw')]),
+             remappings=[('image', '/camera/image_raw'), ('camera_info', '/camera/camera_info')]),
         Node(package='siamtpn_ros', executable='ptz_controller_node', name='ptz_controller_node',
              output='screen', parameters=[os.path.join(config, 'ptz.yaml')],
-             remappings=[('detection', '/tracker_node/detection'), ('camera_info', '/camera/camera_info')]),
+             remappings=[('detection', '/tracker_node/detection'), ('tracker_state', '/tracker_node/state'),
+                         ('camera_info', '/camera/camera_info')]),
     ])

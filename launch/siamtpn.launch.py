@@ -19,9 +19,9 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument('camera_info', default_value='/camera/camera_info'),
         Node(package='siamtpn_ros', executable='tracker_node', name='tracker_node', output='screen',
              parameters=[os.path.join(config, 'tracker.yaml'), {'weights': weights}],
-             remappings=[('image', image)]),
+             remappings=[('image', image), ('camera_info', LaunchConfiguration('camera_info'))]),
         Node(package='siamtpn_ros', executable='ptz_controller_node', name='ptz_controller_node',
              output='screen', parameters=[os.path.join(config, 'ptz.yaml')],
-             remappings=[('detection', '/tracker_node/detection'),
+             remappings=[('detection', '/tracker_node/detection'), ('tracker_state', '/tracker_node/state'),
                          ('camera_info', LaunchConfiguration('camera_info'))]),
     ])

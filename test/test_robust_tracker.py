@@ -5,27 +5,16 @@ import numpy as np
 import pytest
 
 from siamtpn_core.checkpoint import DEFAULT_MODEL
-from siamtpn_core.robust import CameraView, RobustConfig, RobustTracker, TRACKER_MODES, transfer_box
+from siamtpn_core.robust import RobustConfig, RobustTracker, TRACKER_MODES, transfer_box
 from siamtpn_core.robust.candidates import appearance, peak_indices, similarity
 from siamtpn_core.robust.motion import BoxMotion
 from siamtpn_core.robust.quality import FrameEvidence, QualitySettings, TrackQuality
 from siamtpn_core.robust.redetection import RedetectionSchedule, tile_centres
-from siamtpn_core.synthetic import paste_sprite, random_sprite, random_texture
+from siamtpn_core.synthetic import paste_sprite, random_sprite
 from siamtpn_core.tracker import Tracker, TrackState
-from siamtpn_ros.ptz.ptz_scene import CameraModel, HeadState, PtzWorld
-
-
-def iou(a, b) -> float:
-    """Intersection over union of two x, y, w, h boxes."""
-    x1, y1 = max(a[0], b[0]), max(a[1], b[1])
-    x2, y2 = min(a[0] + a[2], b[0] + b[2]), min(a[1] + a[3], b[1] + b[3])
-    inter = max(0.0, x2 - x1) * max(0.0, y2 - y1)
-    return inter / (a[2] * a[3] + b[2] * b[3] - inter)
-
-
-def centre(box) -> tuple:
-    """Centre of an x, y, w, h box."""
-    return box[0] + box[2] / 2, box[1] + box[3] / 2
+from siamtpn_ros.ptz.ptz_scene import HeadState, PtzWorld
+from siamtpn_ros.ptz.simulated_loop import iou
+from robust_scenes import centre, scene, view
 
 
 @pytest.fixture(scope='module')
@@ -35,11 +24,6 @@ def robust() -> RobustTracker:
 
 
 # --- ego-motion ----------------------------------------------------------------------------------
-def view(pan: float = 0.0, tilt: float = 0.0, zoom: float = 1.0, camera: CameraModel = CameraModel()):
-    """The simulator camera's view at a head pose."""
-    return CameraView(pan, tilt, *camera.intrinsics(zoom))
-
-
 def test_a_pan_moves_the_centre_by_the_focal_length_times_the_tangent() -> None:
     before, after = view(pan=0.0), view(pan=0.1)  # turning left: the scene moves right
     fx, cx, cy = before.fx, before.cx, before.cy
@@ -132,23 +116,6 @@ def test_redetection_tiles_cover_the_frame_and_alternate_with_the_last_position(
 
 
 # --- the tracker on scripted scenes ------------------------------------------------------------
-def scene(count: int, target_at, look_alike_at=None, seed: int = 4, size=(360, 640)):
-    """Frames of a sprite over a texture; `target_at(i)` gives its centre (None: out of sight)."""
-    rng = np.random.default_rng(seed)
-    background = random_texture(rng, *size, shapes=60, shape_scale=60)
-    sprite = random_sprite(rng)
-    look_alike = sprite.recoloured(rng, 0.35)
-    frames, boxes = [], []
-    for i in range(count):
-        frame = background.copy()
-        if look_alike_at is not None:
-            paste_sprite(frame, look_alike, look_alike_at(i), 56)
-        where = target_at(i)
-        boxes.append(None if where is None else paste_sprite(frame, sprite, where, 56))
-        frames.append(frame)
-    return frames, boxes
-
-
 def test_a_target_that_leaves_is_declared_lost_then_found_again_elsewhere(robust) -> None:
     def target_at(i):
         if i < 20:

@@ -202,3 +202,66 @@ class CommandHistory:
                 pan += pan_rate * overlap
                 tilt += tilt_rate * overlap
         return pan, tilt
+
+
+Camera = Tuple[float, float, float, float, int, int]  # fx, fy, cx, cy, width, height
+
+
+class PtzLaw:
+    """The whole control law of one head: a detection's box in, pan/tilt/zoom rates out, per tick.
+
+    Pan and tilt: the angular error of the box centre, less the rotation commanded since its image
+    was taken, through a PID each, plus a feedforward of the target's own angular rate. Zoom: the
+    box's size through the hysteresis controller. Outputs are in the controller's frame (positive
+    pan output = target to the right); the caller applies the head's sign conventions.
+    """
+
+    def __init__(self, axis: AxisGains, zoom: ZoomGains, period_s: float, feedforward: float = 0.9,
+                 compensate_latency: bool = True) -> None:
+        self.pan, self.tilt = AxisController(axis), AxisController(axis)
+        self.zoom = ZoomController(zoom)
+        self.history = CommandHistory()
+        self.rate_estimators = (TargetRateEstimator(), TargetRateEstimator())
+        self.period_s = period_s
+        self.feedforward = feedforward
+        self.compensate_latency = compensate_latency
+        self.commanded = [0.0, 0.0]  # head angles commanded so far, a fixed frame for target rates
+        self.last_update: Optional[float] = None
+
+    def set_gains(self, axis: AxisGains, zoom: ZoomGains) -> None:
+        """Take new gains; the controllers' state is kept."""
+        self.pan.gains = self.tilt.gains = axis
+        self.zoom.gains = zoom
+
+    def reset(self) -> None:
+        """Forget everything (the head stopped)."""
+        for part in (self.pan, self.tilt, self.zoom, *self.rate_estimators):
+            part.reset()
+        self.history.clear()
+        self.last_update = None
+
+    def step(self, box_xywh: Tuple[float, float, float, float], age_s: float, fresh_seen_s: Optional[float],
+             now_s: float, camera: Camera) -> Tuple[float, float, float]:
+        """Rates for this tick: (pan, tilt) outputs in rad/s and the zoom rate in 1/s.
+
+        `age_s` is how old the detection's image is; `fresh_seen_s` its time (any clock) when the
+        detection is new since the last tick, else None.
+        """
+        dt = self.period_s if self.last_update is None else now_s - self.last_update
+        self.last_update = now_s
+        # Advance the commanded head angles with the outputs in force since the last tick.
+        self.commanded = [self.commanded[0] + self.pan.output * dt, self.commanded[1] + self.tilt.output * dt]
+        fx, fy, cx, cy, width, height = camera
+        x, y, w, h = box_xywh
+        errors = angular_errors(x + w / 2, y + h / 2, fx, fy, cx, cy)
+        if self.compensate_latency:
+            turned = self.history.turned_since(now_s - age_s, now_s)
+            errors = (errors[0] - turned[0], errors[1] - turned[1])
+        if fresh_seen_s is not None:
+            for estimator, commanded, error in zip(self.rate_estimators, self.commanded, errors):
+                estimator.update(fresh_seen_s, commanded + error)
+        pan_ff, tilt_ff = (self.feedforward * e.rate for e in self.rate_estimators)
+        pan_output = self.pan.update(errors[0], dt, pan_ff)
+        tilt_output = self.tilt.update(errors[1], dt, tilt_ff)
+        self.history.record(now_s, pan_output, tilt_output)
+        return pan_output, tilt_output, self.zoom.update(box_xywh, width, height)

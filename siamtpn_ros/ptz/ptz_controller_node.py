@@ -6,12 +6,17 @@ from typing import List, Optional
 from geometry_msgs.msg import Twist
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, JointState
+from std_msgs.msg import String
 from vision_msgs.msg import Detection2D
 
 from ..common.node_runner import run_node
-from .ptz_control import (angular_errors, AxisController, AxisGains, CommandHistory, intrinsics_from_fov,
-                          TargetRateEstimator, ZoomController, ZoomGains)
+from .ptz_control import AxisGains, intrinsics_from_fov, PtzLaw, ZoomGains
+
+# The tracker publishes its state latched and only on change: take the last one on connecting.
+TRACKER_STATE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 DEFAULTS = {
     'rate_hz': 30.0, 'timeout_s': 0.5, 'hfov_deg': 60.0, 'image_width': 1280, 'image_height': 720,
@@ -62,22 +67,20 @@ class PtzControllerNode(Node):
         reasons = problems(self.values)
         if reasons:
             raise ValueError('invalid parameters: ' + '; '.join(reasons))
-        axis, self.zoom_gains = gains_from(self.values)
-        self.pan, self.tilt = AxisController(axis), AxisController(axis)
-        self.history = CommandHistory()
-        self.zoom = ZoomController(self.zoom_gains)
-        self.rate_estimators = (TargetRateEstimator(), TargetRateEstimator())
-        self.commanded = [0.0, 0.0]  # head angles commanded so far, a fixed frame for target rates
+        axis, zoom = gains_from(self.values)
+        v = self.values
+        self.law = PtzLaw(axis, zoom, 1.0 / v['rate_hz'], v['feedforward'], v['compensate_latency'])
         self.fresh_detection = False
         self.camera: Optional[CameraInfo] = None
         self.detection: Optional[Detection2D] = None
         self.detection_time = 0.0
-        self.last_update = None
         self.active = False
+        self.holding = False  # the tracker says it is not sure of the target: keep the head still
         self.cmd_pub = self.create_publisher(JointState, '~/cmd', 10)
         self.twist_pub = self.create_publisher(Twist, '~/cmd_twist', 10)
         self.create_subscription(Detection2D, 'detection', self._on_detection, 10)
         self.create_subscription(CameraInfo, 'camera_info', self._on_camera_info, 10)
+        self.create_subscription(String, 'tracker_state', self._on_tracker_state, TRACKER_STATE_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.timer = self.create_timer(1.0 / self.values['rate_hz'], self._step)
 
@@ -94,16 +97,25 @@ class PtzControllerNode(Node):
         if reasons:
             return SetParametersResult(successful=False, reason='; '.join(reasons))
         self.values = values
-        axis, self.zoom_gains = gains_from(values)
-        self.pan.gains = self.tilt.gains = axis
-        self.zoom.gains = self.zoom_gains
+        self.law.set_gains(*gains_from(values))
+        self.law.feedforward = values['feedforward']
+        self.law.compensate_latency = values['compensate_latency']
         return SetParametersResult(successful=True)
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
         if msg.k[0] > 0 and msg.k[4] > 0 and msg.width > 0 and msg.height > 0:
             self.camera = msg
 
+    def _on_tracker_state(self, msg: String) -> None:
+        """Act only while the tracker is TRACKING: UNCERTAIN, LOST or IDLE stop the head at once."""
+        self.holding = msg.data != 'TRACKING'
+        if self.holding:
+            self.detection = None
+            self._stop()
+
     def _on_detection(self, msg: Detection2D) -> None:
+        if self.holding:
+            return
         self.detection = msg
         self.detection_time = time.monotonic()
         self.fresh_detection = True
@@ -122,61 +134,33 @@ class PtzControllerNode(Node):
         now = self.get_clock().now().nanoseconds
         return max(0.0, (now - stamp.sec * 1_000_000_000 - stamp.nanosec) / 1e9)
 
-    def _errors_now(self, u: float, v: float, now: float) -> tuple:
-        """Angular errors of the detection, less the rotation commanded since its image was taken."""
-        fx, fy, cx, cy, _, _ = self._intrinsics()
-        pan_error, tilt_error = angular_errors(u, v, fx, fy, cx, cy)
-        if self.values['compensate_latency']:
-            turned_pan, turned_tilt = self.history.turned_since(now - self._detection_age(), now)
-            pan_error, tilt_error = pan_error - turned_pan, tilt_error - turned_tilt
-        return pan_error, tilt_error
-
-    def _feedforward(self, errors: tuple) -> tuple:
-        """Return the target's own angular rates (filtered) times `feedforward`; updated per new detection."""
-        if self.fresh_detection:
-            self.fresh_detection = False
-            stamp = self.detection.header.stamp
-            seen = stamp.sec + stamp.nanosec * 1e-9 if (stamp.sec or stamp.nanosec) else self.detection_time
-            for estimator, commanded, error in zip(self.rate_estimators, self.commanded, errors):
-                estimator.update(seen, commanded + error)
-        gain = self.values['feedforward']
-        return tuple(gain * e.rate for e in self.rate_estimators)
+    def _fresh_seen(self) -> Optional[float]:
+        """Return the time of a detection new since the last tick (stamp, else arrival), or None."""
+        if not self.fresh_detection:
+            return None
+        self.fresh_detection = False
+        stamp = self.detection.header.stamp
+        return stamp.sec + stamp.nanosec * 1e-9 if (stamp.sec or stamp.nanosec) else self.detection_time
 
     def _stop(self) -> None:
         """One zero command, then silence until the next detection."""
         if self.active:
             self._publish(0.0, 0.0, 0.0)
-            self.pan.reset()
-            self.tilt.reset()
-            self.history.clear()
-            self.zoom.reset()
-            for estimator in self.rate_estimators:
-                estimator.reset()
             self.active = False
-        self.last_update = None
+        self.law.reset()
 
     def _step(self) -> None:
         now = time.monotonic()
         if self.detection is None or self._detection_age() > self.values['timeout_s']:
             self._stop()
             return
-        dt = 1.0 / self.values['rate_hz'] if self.last_update is None else now - self.last_update
-        self.last_update = now
-        # Advance the commanded head angles with the outputs in force since the last tick.
-        self.commanded = [self.commanded[0] + self.pan.output * dt, self.commanded[1] + self.tilt.output * dt]
-        _, _, _, _, width, height = self._intrinsics()
         bbox = self.detection.bbox
-        u, v = bbox.center.position.x, bbox.center.position.y
-        errors = self._errors_now(u, v, now)
-        pan_ff, tilt_ff = self._feedforward(errors)
-        pan_output = self.pan.update(errors[0], dt, pan_ff)
-        tilt_output = self.tilt.update(errors[1], dt, tilt_ff)
-        self.history.record(now, pan_output, tilt_output)
+        box = (bbox.center.position.x - bbox.size_x / 2, bbox.center.position.y - bbox.size_y / 2,
+               bbox.size_x, bbox.size_y)
+        pan, tilt, zoom = self.law.step(box, self._detection_age(), self._fresh_seen(), now,
+                                        self._intrinsics())
         # REP 103: positive pan turns left, so a target right of centre needs a negative pan rate.
-        pan_rate = -self.values['pan_sign'] * pan_output
-        tilt_rate = self.values['tilt_sign'] * tilt_output
-        box = (u - bbox.size_x / 2, v - bbox.size_y / 2, bbox.size_x, bbox.size_y)
-        self._publish(pan_rate, tilt_rate, self.zoom.update(box, width, height))
+        self._publish(-self.values['pan_sign'] * pan, self.values['tilt_sign'] * tilt, zoom)
         self.active = True
 
     def _publish(self, pan: float, tilt: float, zoom: float) -> None:

@@ -9,7 +9,7 @@ every zoom. Everything is deterministic given the seed.
 """
 import math
 from dataclasses import dataclass
-from typing import List, Optional, Tuple
+from typing import List, Optional, Sequence, Tuple
 
 import cv2
 import numpy as np
@@ -113,21 +113,74 @@ class _WorldObject:
 
 
 @dataclass(frozen=True)
+class SceneEvent:
+    """A scripted moment: the target occluded or out of the camera's reach, or the head slewed away.
+
+    `occlusion`: a panel hides the target. `exit`: the target leaves for a direction far outside the
+    view (`value` rad to its left) and comes back to its path at the end. `slew`: the head is driven
+    at `value` rad/s in pan whatever the controller commands (an operator or a vehicle turning).
+    """
+
+    kind: str
+    start_s: float
+    duration_s: float
+    value: float = 0.0
+
+    def active(self, t: float) -> bool:
+        """Whether the event is in force at time `t`."""
+        return self.start_s <= t < self.start_s + self.duration_s
+
+
+EVENT_KINDS = ('occlusion', 'exit', 'slew')
+EXIT_OFFSET_RAD = 1.2  # far outside a 60-degree view
+
+
+def parse_events(text: str) -> List[SceneEvent]:
+    """Read events written as `kind@start+duration[:value]`, comma separated.
+
+    For example `occlusion@8+2,exit@14+3,slew@20+0.6:1.5` (times in seconds of simulated time).
+    """
+    events = []
+    for item in filter(None, (part.strip() for part in text.split(','))):
+        try:
+            kind, timing = item.split('@')
+            timing, _, value = timing.partition(':')
+            start, duration = timing.split('+')
+            event = SceneEvent(kind, float(start), float(duration),
+                               float(value) if value else (EXIT_OFFSET_RAD if kind == 'exit' else 0.0))
+        except ValueError:
+            raise ValueError(f'event {item!r}: write kind@start+duration[:value], '
+                             'e.g. occlusion@8+2') from None
+        if kind not in EVENT_KINDS or not event.duration_s > 0:
+            raise ValueError(f'event {item!r}: kind must be one of {", ".join(EVENT_KINDS)}, duration > 0')
+        events.append(event)
+    return events
+
+
+def scripted_pan_rate(events: Sequence[SceneEvent], t: float) -> Optional[float]:
+    """Return the pan rate a slew event imposes at time `t`, or None when no slew is in force."""
+    return next((e.value for e in events if e.kind == 'slew' and e.active(t)), None)
+
+
+@dataclass(frozen=True)
 class Rendered:
     """A frame and the target's true box (x, y, w, h; zeros when not visible)."""
 
     image: np.ndarray
     box_xywh: Tuple[float, float, float, float]
     visible: bool
+    look_alikes: Tuple[Tuple[float, float, float, float], ...] = ()  # boxes of the distractors drawn
 
 
 class PtzWorld:
     """The panorama, a moving target and look-alike distractors; renders what the camera sees."""
 
     def __init__(self, seed: int = 0, camera: CameraModel = CameraModel(), target_speed: float = 1.0,
-                 target_size_deg: float = 5.0, distractors: int = 2, panorama_width: int = 4096) -> None:
+                 target_size_deg: float = 5.0, distractors: int = 2, panorama_width: int = 4096,
+                 events: Sequence[SceneEvent] = ()) -> None:
         rng = np.random.default_rng(seed)
         self.camera = camera
+        self.events = tuple(events)
         height = panorama_width // 4  # 360 x 90 degrees
         self.panorama = random_texture(rng, height, panorama_width, shapes=3000, shape_scale=90)
         self.px_per_rad = panorama_width / (2 * math.pi)
@@ -146,18 +199,31 @@ class PtzWorld:
             self.distractors.append(_WorldObject(look, *paths, base, SmoothPath(rng, 0.2, 12.0)))
 
     def target_direction(self, t: float) -> Tuple[float, float, float]:
-        """Azimuth, elevation and angular size of the target at time `t`."""
-        return self.target.at(t)
+        """Azimuth, elevation and angular size of the target at time `t` (exits included)."""
+        azimuth, elevation, size = self.target.at(t)
+        offset = sum(e.value for e in self.events if e.kind == 'exit' and e.active(t))
+        return azimuth + offset, elevation, size
 
     def render(self, state: HeadState, t: float) -> Rendered:
         """Render what the camera sees at time `t` (seconds of simulated time)."""
         frame = self._background(state)
-        for obj in self.distractors:
-            self._draw(frame, obj, state, t)
-        box = self._draw(frame, self.target, state, t)
+        look_alikes = tuple(filter(None, (self._draw(frame, obj, state, t) for obj in self.distractors)))
+        box = self._draw(frame, self.target, state, t, self.target_direction(t))
+        if any(e.kind == 'occlusion' and e.active(t) for e in self.events) and box is not None:
+            self._occlude(frame, box)
+            box = None
         if box is None:
-            return Rendered(frame, (0.0, 0.0, 0.0, 0.0), False)
-        return Rendered(frame, *self._clip(box))
+            return Rendered(frame, (0.0, 0.0, 0.0, 0.0), False, look_alikes)
+        return Rendered(frame, *self._clip(box), look_alikes)
+
+    def _occlude(self, frame: np.ndarray, box) -> None:
+        """Cover the target with a flat panel twice its size (a wall, a tree, a passing truck)."""
+        x, y, w, h = box
+        height, width = frame.shape[:2]
+        x1, y1 = max(0, int(x - w / 2)), max(0, int(y - h / 2))
+        x2, y2 = min(width, int(x + 1.5 * w)), min(height, int(y + 1.5 * h))
+        if x2 > x1 and y2 > y1:
+            frame[y1:y2, x1:x2] = (96, 92, 88)
 
     def _background(self, state: HeadState) -> np.ndarray:
         cam = self.camera
@@ -184,8 +250,8 @@ class PtzWorld:
             return None
         return cx + fx * float(d @ right) / depth, cy + fy * float(d @ down) / depth
 
-    def _draw(self, frame: np.ndarray, obj: _WorldObject, state: HeadState, t: float):
-        azimuth, elevation, size = obj.at(t)
+    def _draw(self, frame: np.ndarray, obj: _WorldObject, state: HeadState, t: float, where=None):
+        azimuth, elevation, size = where or obj.at(t)
         pixel = self.project(state, azimuth, elevation)
         if pixel is None:
             return None

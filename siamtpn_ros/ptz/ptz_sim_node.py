@@ -6,6 +6,8 @@ same header as the image; no results while less than half of it is in view, zero
 is) once per frame. Subscribes `cmd`
 (sensor_msgs/JointState velocities, as ptz_controller_node publishes). Simulated time advances by
 exactly 1/rate_hz per frame, so a seed gives the same world and trajectories on every run.
+`events` scripts occlusions, exits and head slews in the procedural world, e.g.
+`occlusion@8+2,exit@14+3,slew@20+0.6:1.5` (kind@start+duration[:value], seconds; see ptz_scene).
 
 With `sequence` set (a folder of frames with groundtruth.txt, or a bag with /camera/image_raw and
 optionally /groundtruth) the camera is a digital PTZ over that recording instead (see video_world):
@@ -24,7 +26,8 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 from vision_msgs.msg import Detection2D, ObjectHypothesisWithPose
 
 from ..common.node_runner import run_node
-from .ptz_scene import CameraModel, HeadLimits, HeadState, PtzHead, PtzWorld
+from .ptz_scene import (CameraModel, HeadLimits, HeadState, parse_events, PtzHead, PtzWorld,
+                        scripted_pan_rate)
 from .video_sources import open_source
 from .video_world import END_RULES, VideoWorld
 
@@ -35,7 +38,7 @@ DEFAULTS = {
     'start_offset_deg': 0.0, 'frame_id': 'camera_optical_frame', 'reliable': True,
     'pan_joint': 'pan_joint', 'tilt_joint': 'tilt_joint', 'zoom_joint': 'zoom_joint',
     'sequence': '', 'sequence_fps': 10.0, 'window_fraction': 0.5, 'sequence_end': 'hold',
-    'wait_for_command': True,
+    'wait_for_command': True, 'events': '',
 }
 
 
@@ -57,6 +60,10 @@ def check(values: dict) -> List[str]:
         out.append('sequence_fps must be > 0 and window_fraction in (0, 1]')
     if values['sequence_end'] not in END_RULES:
         out.append(f'sequence_end must be one of {", ".join(END_RULES)}')
+    try:
+        parse_events(values['events'])
+    except ValueError as exc:
+        out.append(str(exc))
     return out
 
 
@@ -73,12 +80,13 @@ class PtzSimNode(Node):
             raise ValueError('invalid parameters: ' + '; '.join(reasons))
         self.values = v
         self.camera = CameraModel(v['width'], v['height'], v['hfov_deg'])
+        self.events = parse_events(v['events'])  # scripted occlusions, exits and slews
         if v['sequence']:
             self.world = VideoWorld(open_source(v['sequence']), self.camera, v['sequence_fps'],
                                     v['window_fraction'], v['sequence_end'])
         else:
             self.world = PtzWorld(v['seed'], self.camera, v['target_speed'], v['target_size_deg'],
-                                  v['distractors'])
+                                  v['distractors'], events=self.events)
         azimuth, elevation, _ = self.world.target_direction(0.0)
         start = HeadState(pan=azimuth + math.radians(v['start_offset_deg']), tilt=-elevation)
         limits = HeadLimits(max_pan_rate=v['max_pan_rate'], max_tilt_rate=v['max_tilt_rate'],
@@ -124,8 +132,11 @@ class PtzSimNode(Node):
 
     def _step(self) -> None:
         dt = 1.0 / self.values['rate_hz']
-        self.head.step(dt)
         sim_time = 0.0 if self.playing_from is None else (self.frame_index - self.playing_from) * dt
+        slew = scripted_pan_rate(self.events, sim_time)
+        if slew is not None:
+            self.head.set_command(slew, 0.0, 0.0)  # a scripted slew overrides the controller
+        self.head.step(dt)
         rendered = self.world.render(self.head.state, sim_time)
         if self.values['sequence'] and not self.announced_end and self.world.ended(sim_time):
             self.announced_end = True

@@ -13,20 +13,23 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from sensor_msgs.msg import CompressedImage, Image
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, JointState
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from vision_msgs.msg import Detection2D
 
 from siamtpn_core import Tracker, TrackState
 from siamtpn_core.checkpoint import DEFAULT_MODEL
 from siamtpn_core.errors import SiamTPNError
+from siamtpn_core.robust import RobustConfig, RobustTracker
 
 from ..common import messages
 from . import tracker_parameters as params
 from .frame_buffer import FrameBuffer
 from .cdr_image import parse_compressed, parse_image, RawCompressedImage
 from .frame_admission import MIN_FRAME_SIDE, ResolutionGate, SizeVerdict, StampJudge, too_small
+from .head_motion import HeadMotionBuffer
 from .image_conversion import (check_pixel_count, compressed_size, compressed_to_rgb, image_to_rgb,
                                ImageConversionError, rgb_to_bgr8_bytes)
 from ..common.node_runner import run_node
@@ -44,6 +47,15 @@ class InitRequest:
 
 def stamp_of(msg) -> tuple:
     return (msg.header.stamp.sec, msg.header.stamp.nanosec)
+
+
+def seconds_of(header) -> float:
+    return header.stamp.sec + header.stamp.nanosec * 1e-9
+
+
+# Latched: a late subscriber (the PTZ controller, a UI) learns the current state at once.
+STATE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class TrackerNode(Node):
@@ -66,6 +78,9 @@ class TrackerNode(Node):
         self._target_id = ''
         self._frame_size: Optional[tuple] = None
         self._transport_ms: Optional[float] = None  # of the frame being processed
+        self._head = HeadMotionBuffer()
+        self._last_view = None  # the camera's view at the last tracked frame (ego-motion)
+        self._published_state: Optional[TrackState] = None
 
         self._inference_group = MutuallyExclusiveCallbackGroup()
         self._frames_group = MutuallyExclusiveCallbackGroup()
@@ -73,6 +88,7 @@ class TrackerNode(Node):
         self.det_pub = self.create_publisher(Detection2D, '~/detection', 10)
         self.timing_pub = self.create_publisher(DiagnosticArray, '~/timing', 10)
         self.debug_pub = self.create_publisher(Image, '~/debug_image', 1)
+        self.state_pub = self.create_publisher(String, '~/state', STATE_QOS)
         qos = QoSProfile(depth=1, history=qos_profile_sensor_data.history,
                          durability=qos_profile_sensor_data.durability,
                          reliability=ReliabilityPolicy.RELIABLE if get('image_reliability') == 'reliable'
@@ -89,10 +105,16 @@ class TrackerNode(Node):
             self.create_subscription(Image, 'image', self._on_frame, qos, callback_group=self._frames_group,
                                      raw=True)
         self.create_subscription(Detection2D, '~/init', self._on_init, 10, callback_group=self._control_group)
+        if isinstance(self.tracker, RobustTracker) and get('ego_motion'):
+            self.create_subscription(JointState, 'joint_states', self._on_joints, 50,
+                                     callback_group=self._frames_group)
+            self.create_subscription(CameraInfo, 'camera_info', self._on_camera_info, 10,
+                                     callback_group=self._frames_group)
         self.create_service(Trigger, '~/stop', self._on_stop, callback_group=self._control_group)
         self._work = self.create_guard_condition(self._process, callback_group=self._inference_group)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.get_logger().info(f'tracker ready: {self.tracker.settings()}')
+        self._publish_state(TrackState.IDLE)
+        self.get_logger().info(f'tracker ready ({get("tracker_mode")} mode): {self.tracker.settings()}')
 
     def _param(self, name: str):
         return self.get_parameter(name).value
@@ -115,10 +137,16 @@ class TrackerNode(Node):
                                                 'template_factor', 'hanning_factor', 'score_threshold',
                                                 'lost_after_frames', 'crop')}
         settings = {k: v for k, v in settings.items() if not (k.endswith('_size') and v == 0)}
+        if self._param('tracker_mode') == 'robust':
+            settings['robust'] = RobustConfig(motion=self._param('robust_motion'),
+                                              distractors=self._param('robust_distractors'),
+                                              redetect=self._param('robust_redetect'),
+                                              ego_motion=self._param('ego_motion'))
+        kind = RobustTracker if self._param('tracker_mode') == 'robust' else Tracker
         try:
-            tracker = Tracker.from_checkpoint(weights, backend=self._param('backend'),
-                                              threads=self._param('threads'),
-                                              precision=self._param('precision'), **settings)
+            tracker = kind.from_checkpoint(weights, backend=self._param('backend'),
+                                           threads=self._param('threads'),
+                                           precision=self._param('precision'), **settings)
         except ValueError as exc:
             raise SiamTPNError(f"parameter 'weights' ({weights}): {exc}") from None
         if 'auto' in (self._param('backend'), self._param('precision')):
@@ -141,6 +169,17 @@ class TrackerNode(Node):
                 self._dropped += 1
             self._pending = (msg, transport_ms)
         self._work.trigger()
+
+    def _on_joints(self, msg: JointState) -> None:
+        names = list(msg.name)
+        pan, tilt = self._param('pan_joint'), self._param('tilt_joint')
+        if pan in names and tilt in names and len(msg.position) == len(names):
+            self._head.push_joints(seconds_of(msg.header), msg.position[names.index(pan)],
+                                   msg.position[names.index(tilt)])
+
+    def _on_camera_info(self, msg: CameraInfo) -> None:
+        k = msg.k
+        self._head.push_intrinsics(seconds_of(msg.header), k[0], k[4], k[2], k[5])
 
     def _check_frame_size(self, msg) -> None:
         height, width = self._frame_hw(msg)
@@ -230,6 +269,7 @@ class TrackerNode(Node):
             pending, self._pending = self._pending, None
         if request is not None:
             self._apply_init(request)
+            self._note_state()
         if pending is not None:
             msg, self._transport_ms = pending
             try:
@@ -250,6 +290,7 @@ class TrackerNode(Node):
             self.get_logger().warning(f'target not taken: {exc}')
             return
         self._frame_size = image.shape[:2]
+        self._last_view = self._head.view_at(seconds_of(request.frame.header))
         self._target_id = str(next(self._target_ids))
         self.get_logger().info(f'target {self._target_id} set: {request.box}')
 
@@ -270,17 +311,45 @@ class TrackerNode(Node):
         if self.tracker.state is TrackState.IDLE:
             self._publish_timing(msg, start, converted, converted, converted, None)
             return
-        result = self.tracker.track(image)
+        result = self._track(image, msg.header)
         tracked = time.perf_counter()
-        threshold = self.tracker.config.score_threshold
-        confident = result.state is TrackState.TRACKING and result.score >= threshold
-        if confident:
+        if self._confident(result):
             self.det_pub.publish(messages.detection(msg.header, result.box_xywh, result.score,
                                                     self._param('class_id'), self._target_id))
         if self._param('publish_debug_image'):
             self._publish_debug(msg.header, image, result)
         done = time.perf_counter()
         self._publish_timing(msg, start, converted, tracked, done, result)
+
+    def _track(self, image: np.ndarray, header):
+        if isinstance(self.tracker, RobustTracker):
+            view = self._head.view_at(seconds_of(header))
+            motion = (self._last_view, view) if view is not None and self._last_view is not None else None
+            self._last_view = view
+            result = self.tracker.track(image, camera_motion=motion)
+        else:
+            result = self.tracker.track(image)
+        self._note_state()
+        return result
+
+    def _confident(self, result) -> bool:
+        """Whether the frame's box is published.
+
+        The robust state says so itself; with the official tracker the frame's score must also
+        reach the threshold.
+        """
+        if result.state is not TrackState.TRACKING:
+            return False
+        return isinstance(self.tracker, RobustTracker) or result.score >= self.tracker.config.score_threshold
+
+    def _note_state(self) -> None:
+        """Publish the tracker's state on ~/state when it changed."""
+        if self.tracker.state is not self._published_state:
+            self._publish_state(self.tracker.state)
+
+    def _publish_state(self, state: TrackState) -> None:
+        self._published_state = state
+        self.state_pub.publish(String(data=state.value))
 
     def _follow_resolution(self, size: tuple) -> bool:
         """Adapt the track to a frame of another size; False when the frame is to be skipped."""
@@ -300,6 +369,7 @@ class TrackerNode(Node):
                 'frames in a row: tracking stopped, set the target again')
             self.tracker.reset()
             self._target_id = ''
+            self._note_state()
         return True
 
     def _publish_timing(self, msg, start, converted, tracked, done, result) -> None:

@@ -21,6 +21,15 @@ DEFAULTS: Dict[str, Tuple[Any, str]] = {
     'score_threshold': (0.3, 'confidence below which a frame is weak (no detection published)'),
     'lost_after_frames': (5, 'weak frames in a row before the state turns LOST'),
     'crop': ('official', 'official (exact crop) or warp (one affine warp, faster, within a grey level)'),
+    'tracker_mode': ('robust', "robust (trusted state, re-detection, look-alike handling, ego-motion) or "
+                               "official (exactly the paper's tracker)"),
+    'robust_motion': (True, 'robust mode: search around a constant-velocity prediction, gate peaks by it'),
+    'robust_distractors': (True, 'robust mode: choose peaks by appearance too, remember look-alikes'),
+    'robust_redetect': (True, 'robust mode: while LOST, sweep the frame with the stored template'),
+    'ego_motion': (True, 'robust mode: move the search by the head motion seen on joint_states (with '
+                         'camera_info for the focal length)'),
+    'pan_joint': ('pan_joint', 'name of the pan joint in joint_states (radians, positive turns left)'),
+    'tilt_joint': ('tilt_joint', 'name of the tilt joint in joint_states (radians, positive turns down)'),
     'max_frame_age_ms': (500.0, 'frames older than this (now - stamp) are dropped; 0 disables'),
     'max_image_pixels': (4096 * 4096, 'frames of more pixels are refused (compressed ones before decoding); '
                                       '0: no limit'),
@@ -33,7 +42,9 @@ DEFAULTS: Dict[str, Tuple[Any, str]] = {
 }
 # Changing these needs a new network or subscription: refused at run time.
 RESTART_ONLY = ('weights', 'backend', 'precision', 'threads', 'search_size', 'template_size', 'crop',
-                'search_factor', 'template_factor', 'hanning_factor', 'compressed', 'image_reliability')
+                'search_factor', 'template_factor', 'hanning_factor', 'compressed', 'image_reliability',
+                'tracker_mode', 'robust_motion', 'robust_distractors', 'robust_redetect', 'ego_motion',
+                'pan_joint', 'tilt_joint')
 
 _CHECKS: Dict[str, Tuple[Callable[[Any], bool], str]] = {
     'threads': (lambda v: v >= 1, 'must be >= 1'),
@@ -49,6 +60,7 @@ _CHECKS: Dict[str, Tuple[Callable[[Any], bool], str]] = {
     'resolution_change_frames': (lambda v: v >= 1, 'must be >= 1'),
     'image_reliability': (lambda v: v in ('best_effort', 'reliable'), "must be 'best_effort' or 'reliable'"),
     'crop': (lambda v: v in ('official', 'warp'), "must be 'official' or 'warp'"),
+    'tracker_mode': (lambda v: v in ('official', 'robust'), "must be 'official' or 'robust'"),
 }
 
 

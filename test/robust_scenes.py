@@ -1,0 +1,33 @@
+"""Scripted scenes and geometry helpers shared by the robust-mode tests."""
+import numpy as np
+
+from siamtpn_core.robust import CameraView
+from siamtpn_core.synthetic import paste_sprite, random_sprite, random_texture
+from siamtpn_ros.ptz.ptz_scene import CameraModel
+
+
+def centre(box) -> tuple:
+    """Return the centre of an x, y, w, h box."""
+    return box[0] + box[2] / 2, box[1] + box[3] / 2
+
+
+def view(pan: float = 0.0, tilt: float = 0.0, zoom: float = 1.0, camera: CameraModel = CameraModel()):
+    """Return the simulator camera's view at a head pose."""
+    return CameraView(pan, tilt, *camera.intrinsics(zoom))
+
+
+def scene(count: int, target_at, look_alike_at=None, seed: int = 4, size=(360, 640)):
+    """Frames of a sprite over a texture; `target_at(i)` gives its centre (None: out of sight)."""
+    rng = np.random.default_rng(seed)
+    background = random_texture(rng, *size, shapes=60, shape_scale=60)
+    sprite = random_sprite(rng)
+    look_alike = sprite.recoloured(rng, 0.35)
+    frames, boxes = [], []
+    for i in range(count):
+        frame = background.copy()
+        if look_alike_at is not None:
+            paste_sprite(frame, look_alike, look_alike_at(i), 56)
+        where = target_at(i)
+        boxes.append(None if where is None else paste_sprite(frame, sprite, where, 56))
+        frames.append(frame)
+    return frames, boxes
