@@ -101,6 +101,7 @@ class RobustTracker(Tracker):
         super().rescale(scale_x, scale_y)
         if self._motion is not None:
             self._motion = BoxMotion(self._state)
+        self._schedule = self._confirming = None  # tiles of the old frame size
 
     def track(self, image: np.ndarray, prior_xywh: Optional[Sequence[float]] = None,
               camera_motion: Optional[CameraMotion] = None) -> TrackResult:
@@ -232,6 +233,8 @@ class RobustTracker(Tracker):
     # --- lost: sweep and confirm --------------------------------------------------------------
     def _redetect(self, image: np.ndarray) -> TrackResult:
         height, width = image.shape[:2]
+        if self._schedule is None:
+            self._schedule = RedetectionSchedule(self._state, width, height, self.config.search_factor)
         prior = self._confirming or self._schedule.next_prior()
         prior = clip_box(prior, height, width, self.config.min_side)
         candidates = self._candidates(image, prior)
