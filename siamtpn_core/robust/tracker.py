@@ -14,9 +14,11 @@ from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from ..backends import InferenceBackend
 from ..errors import NotInitializedError
-from ..tracker import (box_at, class_scores, clip_box, load_parts, Tracker, TrackResult, TrackState,
-                       windowed)
+from ..models.config import SiamTPNConfig
+from ..tracker import (box_at, class_scores, clip_box, load_parts, Tracker, TrackerConfig, TrackResult,
+                       TrackState, windowed)
 from ..validation import check_box, check_image
 from .candidates import appearance, Candidate, peak_indices, similarity
 from .ego_motion import CameraView, transfer_box
@@ -64,7 +66,9 @@ class _Memory:
 class RobustTracker(Tracker):
     """The official network and crops, with the robust mode's decisions around them."""
 
-    def __init__(self, backend, config, network_config=None, robust: RobustConfig = RobustConfig()) -> None:
+    def __init__(self, backend: InferenceBackend, config: TrackerConfig,
+                 network_config: Optional[SiamTPNConfig] = None,
+                 robust: RobustConfig = RobustConfig()) -> None:
         super().__init__(backend, config, network_config)
         self.robust = robust
         self._grid = self.network_config.feature_size(config.search_size)
@@ -73,7 +77,7 @@ class RobustTracker(Tracker):
         self._memory = _Memory(None, None)
         self._schedule: Optional[RedetectionSchedule] = None
         self._confirming: Optional[Box] = None
-        self._rivals: List[Tuple[Candidate, float]] = []
+        self._rivals: List[Candidate] = []  # this frame's look-alike peaks, remembered if it is trusted
 
     @classmethod
     def from_checkpoint(cls, path: str, backend: str = 'torch', threads: Optional[int] = 1,
@@ -157,7 +161,7 @@ class RobustTracker(Tracker):
                                  jump=_distance(chosen.box_xywh, predicted) / max(side, 1.0),
                                  ambiguous=any(v >= 0.7 * values[best] for v in rivals),
                                  looks_right=own[best] >= self.robust.min_similarity)
-        self._rivals = [(c, own[i]) for i, c in enumerate(candidates)
+        self._rivals = [c for i, c in enumerate(candidates)
                         if i != best and _distance(c.box_xywh, chosen.box_xywh) > 1.5 * side
                         and c.ranked >= 0.5 * chosen.ranked and own[i] < own[best] - 0.05]
         return chosen, evidence
@@ -174,7 +178,7 @@ class RobustTracker(Tracker):
         Called on trusted frames only, for rivals that look less like the target than the chosen box:
         on a wrong object the real target would otherwise be learned as the look-alike.
         """
-        for candidate, _ in self._rivals:
+        for candidate in self._rivals:
             signature = appearance(image, candidate.box_xywh)
             if signature is not None:
                 self._memory.distractors = (self._memory.distractors + [signature])[
