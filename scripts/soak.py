@@ -102,6 +102,7 @@ def _sample(driver: Driver, pid: int, published: int, started: float) -> dict:
               if driver.latency else float('nan'),
               'node_dropped': int(driver.timings[-1]['dropped_frames']) if driver.timings else 0,
               'refused': int(driver.timings[-1].get('refused_frames', 0)) if driver.timings else 0,
+              'received': int(driver.timings[-1].get('received_frames', 0)) if driver.timings else 0,
               'tracking': len(tracked)}
     driver.latency = []
     return sample
@@ -125,7 +126,11 @@ def _terminate(node) -> tuple:
 
 
 def summarise(run: dict, warm_up_s: float) -> dict:
-    """Growth after warm-up, latency drift, and frames that vanished without the node reporting them."""
+    """Growth after warm-up, latency drift, and frames that vanished without the node reporting them.
+
+    The last sample is taken while frames are still in flight: one or two of them count as lost.
+    The node's own counters (dropped, refused, received) come with its last timing message.
+    """
     samples = run['samples']
     warm = [s for s in samples if s['t_s'] >= warm_up_s] or samples
     first, last = warm[0], samples[-1]
@@ -133,12 +138,17 @@ def summarise(run: dict, warm_up_s: float) -> dict:
     p50_first = statistics.median([s['latency_p50'] for s in warm[:minute]])
     p50_last = statistics.median([s['latency_p50'] for s in samples[-minute:]])
     unreported = last['published'] - last['processed'] - last['node_dropped']
+    # Of those, lost on the way to the node (the node never saw them) and timing messages lost on the
+    # way back (the node processed the frame, the driver did not hear of it).
+    before_node = last['published'] - last['received']
+    timings_missing = last['received'] - last['node_dropped'] - last['refused'] - last['processed']
     return {'size': run['size'], 'minutes': last['t_s'] / 60, 'rss_after_warm_up': first['rss_mib'],
             'rss_end': last['rss_mib'], 'rss_growth_pct': 100 * (last['rss_mib'] / first['rss_mib'] - 1),
             'latency_p50_first_min': p50_first, 'latency_p50_last_min': p50_last,
             'latency_drift_pct': 100 * (p50_last / p50_first - 1), 'published': last['published'],
             'processed': last['processed'], 'node_dropped': last['node_dropped'],
-            'lost_unreported': unreported, 'exit_s': run['exit_s'], 'exit_code': run['exit_code']}
+            'lost_unreported': unreported, 'lost_before_node': before_node,
+            'timings_missing': timings_missing, 'exit_s': run['exit_s'], 'exit_code': run['exit_code']}
 
 
 def plot(runs: List[dict], path: str) -> None:

@@ -32,6 +32,7 @@ from .frame_admission import MIN_FRAME_SIDE, ResolutionGate, SizeVerdict, StampJ
 from .head_motion import HeadMotionBuffer
 from .image_conversion import (check_pixel_count, compressed_size, compressed_to_rgb, image_to_rgb,
                                ImageConversionError, rgb_to_bgr8_bytes)
+from ..common.allocator import HeapTrimmer
 from ..common.node_runner import run_node
 
 THROTTLE_S = 2.0
@@ -71,6 +72,8 @@ class TrackerNode(Node):
         self._pending = None
         self._init_request: Optional[InitRequest] = None
         self._dropped = 0
+        self._received = 0  # frames that reached the node (DDS lost the rest of what was sent)
+        self._heap = HeapTrimmer()
         self._refused = 0  # frames not trackable: malformed, too small or too large, of a stray size
         self._resolution = ResolutionGate(get('resolution_change_frames'))
         self._stamps = StampJudge()
@@ -156,6 +159,8 @@ class TrackerNode(Node):
 
     # --- frames (frames group): cheap, never blocks on inference -------------------------------
     def _on_frame(self, raw: bytes) -> None:
+        with self._lock:
+            self._received += 1
         try:
             msg = self._parse(raw)
             self._check_frame_size(msg)
@@ -276,6 +281,7 @@ class TrackerNode(Node):
                 self._track_frame(msg)
             except (ValueError, SiamTPNError) as exc:  # e.g. a payload that does not decode
                 self._refuse(f'frame refused: {exc}')
+            self._heap.maybe_trim()
 
     def _apply_init(self, request: InitRequest) -> None:
         if request.box is None:
@@ -375,12 +381,12 @@ class TrackerNode(Node):
     def _publish_timing(self, msg, start, converted, tracked, done, result) -> None:
         latency = self._judged_age_ms(msg)
         with self._lock:
-            dropped, refused = self._dropped, self._refused
+            dropped, refused, received = self._dropped, self._refused, self._received
         values = {'preprocess_ms': (converted - start) * 1e3, 'inference_ms': (tracked - converted) * 1e3,
                   'postprocess_ms': (done - tracked) * 1e3, 'total_ms': (done - start) * 1e3,
                   'latency_ms': latency if latency is not None else float('nan'),
                   'transport_ms': self._transport_ms if self._transport_ms is not None else float('nan'),
-                  'dropped_frames': dropped, 'refused_frames': refused,
+                  'dropped_frames': dropped, 'refused_frames': refused, 'received_frames': received,
                   'state': (result.state if result else TrackState.IDLE).value,
                   'score': float(result.score) if result else 0.0,
                   'target_id': self._target_id, 'backend': self.tracker.backend.name,
