@@ -49,7 +49,8 @@ class HeadMotionBuffer:
             if t1 - t0 <= 2 * MAX_GAP_S:
                 a = (stamp_s - t0) / (t1 - t0)
                 return pan0 + a * math.remainder(pan1 - pan0, 2 * math.pi), tilt0 + a * (tilt1 - tilt0)
-        nearest = self._joints[min(i, len(stamps) - 1)] if i == 0 or i >= len(stamps) else None
-        if nearest is not None and abs(nearest[0] - stamp_s) <= MAX_GAP_S:
+        nearest = min((self._joints[j] for j in (i - 1, i) if 0 <= j < len(stamps)),
+                      key=lambda sample: abs(sample[0] - stamp_s))
+        if abs(nearest[0] - stamp_s) <= MAX_GAP_S:
             return nearest[1], nearest[2]
         return None
