@@ -97,20 +97,25 @@ def mean(values) -> float:
 
 def simulation_table(results: Dict[str, List[dict]]) -> str:
     """Return a Markdown table of the simulated runs, one row per mode."""
-    rows = ['| mode | distractor switches | frames lost | re-acquire s (median) | never re-acquired | '
-            'mean IoU | RMS centring | TRACKING off target | LOST on target |', '|' + '---|' * 9]
+    kinds = ('occlusion', 'exit', 'slew')
+    rows = ['| mode | distractor switches | frames lost | ' + ' | '.join(
+        f'after {kind}: s to re-acquire (median), never' for kind in kinds)
+        + ' | mean IoU | RMS centring | TRACKING off target | LOST on target |', '|' + '---|' * 10]
     for mode, runs in results.items():
-        times = [t for r in runs for t in r['reacquire_s']]
-        finite = [t for t in times if math.isfinite(t)]
         total = {key: sum(r[key] for r in runs)
                  for key in ('distractor_switches', 'frames_lost', 'visible_frames')}
         means = {key: mean(r[key] for r in runs)
                  for key in ('mean_iou', 'rms_centring', 'tracking_while_off', 'lost_while_on')}
+        reacquired = []
+        for kind in kinds:
+            times = [r['reacquire_s'][kind] for r in runs if kind in r['reacquire_s']]
+            finite = [t for t in times if math.isfinite(t)]
+            reacquired.append(f'{np.median(finite) if finite else math.nan:.2f}, '
+                              f'{len(times) - len(finite)} / {len(times)}')
         rows.append(f'| {mode} | {total["distractor_switches"]} | {total["frames_lost"]} / '
-                    f'{total["visible_frames"]} | {np.median(finite) if finite else math.nan:.2f} | '
-                    f'{len(times) - len(finite)} / {len(times)} | {means["mean_iou"]:.3f} | '
-                    f'{means["rms_centring"]:.3f} | {means["tracking_while_off"]:.3f} | '
-                    f'{means["lost_while_on"]:.3f} |')
+                    f'{total["visible_frames"]} | ' + ' | '.join(reacquired)
+                    + f' | {means["mean_iou"]:.3f} | {means["rms_centring"]:.3f} | '
+                    f'{means["tracking_while_off"]:.3f} | {means["lost_while_on"]:.3f} |')
     return '\n'.join(rows)
 
 

@@ -43,10 +43,15 @@ class LoopRun:
 
 
 def standard_events(seed: int) -> Tuple[SceneEvent, ...]:
-    """One occlusion, one exit and one fast slew per 30 s run, the slew's direction set by the seed."""
+    """One occlusion, one exit and one jerk of the head per 30 s run.
+
+    The jerk turns the head at its full rate (1.5 rad/s) for 0.25 s and straight back (21 degrees
+    out and back in half a second, as a vehicle's yaw might), the direction set by the seed.
+    """
     direction = 1.0 if seed % 2 == 0 else -1.0
     return (SceneEvent('occlusion', 6.0, 1.5), SceneEvent('exit', 12.0, 3.0, 1.2),
-            SceneEvent('slew', 21.0, 0.5, 1.5 * direction))
+            SceneEvent('slew', 21.0, 0.25, 1.5 * direction),
+            SceneEvent('slew', 21.25, 0.25, -1.5 * direction))
 
 
 def run_loop(tracker: Tracker, seed: int, seconds: float = 30.0, rate_hz: float = 15.0,
@@ -140,7 +145,7 @@ def loop_metrics(run: LoopRun, rate_hz: float = 15.0) -> dict:
         'frames': len(run.frames), 'visible_frames': len(visible),
         'distractor_switches': switches,
         'frames_lost': int(len(visible) - sum(on_target)),
-        'reacquire_s': [reacquire_time(run, e) for e in run.events if e.kind in ('occlusion', 'exit')],
+        'reacquire_s': {e.kind: reacquire_time(run, e) for e in run.events},
         'mean_iou': float(np.mean([iou(f.box, f.truth) for f in visible])) if visible else math.nan,
         'rms_centring': float(np.sqrt(np.mean(np.sum(offsets ** 2, axis=1)))) if len(offsets) else math.nan,
         'tracking_while_off': _share(tracking, lambda f: not f.visible or iou(f.box, f.truth) == 0.0),
@@ -149,7 +154,7 @@ def loop_metrics(run: LoopRun, rate_hz: float = 15.0) -> dict:
 
 
 def reacquire_time(run: LoopRun, event: SceneEvent) -> float:
-    """Seconds from the end of an event (target back in the world) to the first published box on it."""
+    """Seconds from the end of an event to the first published box on the target (inf: never)."""
     end = event.start_s + event.duration_s
     for frame in run.frames:
         if frame.t >= end and frame.visible and frame.published and iou(frame.box, frame.truth) >= 0.3:
