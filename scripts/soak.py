@@ -103,6 +103,7 @@ def _sample(driver: Driver, pid: int, published: int, started: float) -> dict:
               'node_dropped': int(driver.timings[-1]['dropped_frames']) if driver.timings else 0,
               'refused': int(driver.timings[-1].get('refused_frames', 0)) if driver.timings else 0,
               'received': int(driver.timings[-1].get('received_frames', 0)) if driver.timings else 0,
+              'node_lost': int(driver.timings[-1].get('lost_frames', 0)) if driver.timings else 0,
               'tracking': len(tracked)}
     driver.latency = []
     return sample
@@ -137,7 +138,9 @@ def summarise(run: dict, warm_up_s: float) -> dict:
     minute = max(1, int(60 // max(1.0, samples[1]['t_s'] - samples[0]['t_s']))) if len(samples) > 1 else 1
     p50_first = statistics.median([s['latency_p50'] for s in warm[:minute]])
     p50_last = statistics.median([s['latency_p50'] for s in samples[-minute:]])
-    unreported = last['published'] - last['processed'] - last['node_dropped']
+    # Frames neither processed nor reported by the node, as dropped (stale, or replaced by a newer one
+    # before inference) or as lost in transport (gaps in the publisher's sequence numbers).
+    unreported = last['published'] - last['processed'] - last['node_dropped'] - last['node_lost']
     # Of those, lost on the way to the node (the node never saw them) and timing messages lost on the
     # way back (the node processed the frame, the driver did not hear of it).
     before_node = last['published'] - last['received']
@@ -147,6 +150,7 @@ def summarise(run: dict, warm_up_s: float) -> dict:
             'latency_p50_first_min': p50_first, 'latency_p50_last_min': p50_last,
             'latency_drift_pct': 100 * (p50_last / p50_first - 1), 'published': last['published'],
             'processed': last['processed'], 'node_dropped': last['node_dropped'],
+            'node_lost': last['node_lost'],
             'lost_unreported': unreported, 'lost_before_node': before_node,
             'timings_missing': timings_missing, 'exit_s': run['exit_s'], 'exit_code': run['exit_code']}
 

@@ -3,6 +3,7 @@ import pytest
 
 from siamtpn_ros.tracking.frame_admission import (MAX_PLAUSIBLE_AGE_MS, ResolutionGate, SizeVerdict,
                                                   StampJudge, too_small)
+from siamtpn_ros.tracking.transport_losses import MAX_PLAUSIBLE_GAP, TransportLosses
 
 
 def test_same_aspect_ratio_rescales_the_track() -> None:
@@ -38,3 +39,12 @@ def test_stamp_ages_of_another_clock_are_not_judged(age, plausible) -> None:
 def test_the_foreign_clock_is_reported_once() -> None:
     judge = StampJudge()
     assert [judge.first_foreign(a) for a in (10.0, 1.8e12, 1.8e12, -1e9)] == [False, True, False, False]
+
+
+def test_transport_losses_are_the_gaps_in_the_publisher_sequence() -> None:
+    losses = TransportLosses()
+    assert [losses.record(n) for n in (1, 2, 5, 6, 10)] == [0, 0, 2, 0, 3] and losses.lost == 5
+    assert losses.record(None) == 0 and losses.record(0) == 0  # numbers not provided
+    assert losses.record(3) == 0 and losses.record(4) == 0  # a restarted publisher starts over
+    assert losses.record(4 + MAX_PLAUSIBLE_GAP + 1) == 0  # another publisher's numbers
+    assert losses.lost == 5

@@ -89,6 +89,7 @@ def test_the_state_changes_are_published_and_boxes_equal_the_core_robust_tracker
         timing = robust_node.publish(encode(frame, 'rgb8'))
         expected = core.track(frame)
         assert timing['state'] == expected.state.value
+        assert timing['lost_frames'] == '0'  # lockstep on a reliable topic: nothing lost in transport
         if expected.state.value == 'TRACKING':
             assert robust_node.last_box() == expected_centre_size(expected.box_xywh)
     robust_node.client.spin_for(0.3)

@@ -30,6 +30,7 @@ from .frame_buffer import FrameBuffer
 from .cdr_image import parse_compressed, parse_image, RawCompressedImage
 from .frame_admission import MIN_FRAME_SIDE, ResolutionGate, SizeVerdict, StampJudge, too_small
 from .head_motion import HeadMotionBuffer
+from .transport_losses import TransportLosses
 from .image_conversion import (check_pixel_count, compressed_size, compressed_to_rgb, image_to_rgb,
                                ImageConversionError, rgb_to_bgr8_bytes)
 from ..common.allocator import HeapTrimmer
@@ -74,6 +75,7 @@ class TrackerNode(Node):
         self._dropped = 0
         self._received = 0  # frames that reached the node (DDS lost the rest of what was sent)
         self._heap = HeapTrimmer()
+        self._transport = TransportLosses()
         self._refused = 0  # frames not trackable: malformed, too small or too large, of a stray size
         self._resolution = ResolutionGate(get('resolution_change_frames'))
         self._stamps = StampJudge()
@@ -158,9 +160,10 @@ class TrackerNode(Node):
         return tracker
 
     # --- frames (frames group): cheap, never blocks on inference -------------------------------
-    def _on_frame(self, raw: bytes) -> None:
+    def _on_frame(self, raw: bytes, info: dict) -> None:
         with self._lock:
             self._received += 1
+            self._transport.record(info.get('publication_sequence_number'))
         try:
             msg = self._parse(raw)
             self._check_frame_size(msg)
@@ -382,11 +385,13 @@ class TrackerNode(Node):
         latency = self._judged_age_ms(msg)
         with self._lock:
             dropped, refused, received = self._dropped, self._refused, self._received
+            lost = self._transport.lost
         values = {'preprocess_ms': (converted - start) * 1e3, 'inference_ms': (tracked - converted) * 1e3,
                   'postprocess_ms': (done - tracked) * 1e3, 'total_ms': (done - start) * 1e3,
                   'latency_ms': latency if latency is not None else float('nan'),
                   'transport_ms': self._transport_ms if self._transport_ms is not None else float('nan'),
                   'dropped_frames': dropped, 'refused_frames': refused, 'received_frames': received,
+                  'lost_frames': lost,
                   'state': (result.state if result else TrackState.IDLE).value,
                   'score': float(result.score) if result else 0.0,
                   'target_id': self._target_id, 'backend': self.tracker.backend.name,
