@@ -35,7 +35,7 @@ from siamtpn_ros.common.launching import isolated_ros_environment, start_node, s
 from siamtpn_ros.bags.run_analysis import load_run, plot_run, summarize, write_video
 from siamtpn_ros.bags import bag_replay, evaluate
 from siamtpn_ros.ptz.ptz_scene import CameraModel
-from siamtpn_ros.ptz.sequence_loop import sim_parameters
+from siamtpn_ros.ptz.sequence_loop import sim_parameters, start_playback
 from siamtpn_ros.ptz.video_sources import open_source
 from siamtpn_ros.ptz.video_world import VideoWorld
 
@@ -131,6 +131,8 @@ def _operate(operator: Operator, processes, args) -> None:
     reason = operator.set_target()
     if reason:
         raise RuntimeError(f'target refused: {reason}')
+    if args.sequence:
+        say('2/5', f'the recording plays: {start_playback(operator)}')
     # The duration counts from the first tracked frame, a frame or two after the target is set.
     if not operator.spin_until(lambda: operator.tracking_since is not None, 60):
         raise RuntimeError('the tracker took the target but never tracked: see the logs in the output folder')

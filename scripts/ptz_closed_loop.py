@@ -46,6 +46,8 @@ def main() -> int:
     parser.add_argument('--only', nargs='+', metavar='NAME', help='with --sequences: just these')
     parser.add_argument('--fps', type=float, default=10.0, help='with --sequences: their frame rate')
     parser.add_argument('--detectors', nargs='+', choices=DETECTORS, default=list(DETECTORS))
+    parser.add_argument('--tracker-parameters', nargs='+', default=[], metavar='NAME=VALUE',
+                        help='with --sequences: tracker_node parameters (ros2 run ... -p NAME:=VALUE)')
     args = parser.parse_args()
     env = isolated_ros_environment()
     os.makedirs(args.output, exist_ok=True)
@@ -106,6 +108,10 @@ def run_sequences(args, env: Dict[str, str]) -> int:
               file=sys.stderr)
         return 2
     worlds = windowed_sequences(args.sequences, args.only or [])
+    if any('=' not in item for item in args.tracker_parameters):
+        print('ptz_closed_loop: --tracker-parameters takes NAME=VALUE items', file=sys.stderr)
+        return 2
+    tracker = dict(item.split('=', 1) for item in args.tracker_parameters)
     report: Dict[str, Dict[str, dict]] = {}
     for name, world in worlds.items():
         frames = recorded_frames(len(world), args.seconds, args.fps)
@@ -115,7 +121,7 @@ def run_sequences(args, env: Dict[str, str]) -> int:
             sim = sim_parameters(str(pathlib.Path(args.sequences) / name), args.fps, CAMERA.width,
                                  CAMERA.height)
             logs = os.path.join(args.output, f'logs_{name}_{detector}')
-            runs[detector] = run_sequence_loop(sim, frames, env, logs, detector)
+            runs[detector] = run_sequence_loop(sim, frames, env, logs, detector, tracker=tracker)
         report[name] = {d: sequence_metrics(r, world.geometry) for d, r in runs.items()}
         plot = os.path.join(args.output, f'sequence_{name}.png')
         title = f'{name}: digital PTZ over the recording, {frames} frames, {args.fps:g} fps'

@@ -12,7 +12,8 @@ from ros_harness import Client, start_node, stop_node
 from siamtpn_core.sequences import write_sequence
 from siamtpn_ros.ptz.closed_loop import Recording
 from siamtpn_ros.ptz.ptz_scene import CameraModel
-from siamtpn_ros.ptz.sequence_loop import run_sequence_loop, sequence_metrics, sim_parameters
+from siamtpn_ros.ptz.sequence_loop import (run_sequence_loop, sequence_metrics, sim_parameters,
+                                           start_playback)
 from siamtpn_ros.ptz.video_sources import open_source
 from siamtpn_ros.ptz.video_world import VideoWorld
 
@@ -45,8 +46,7 @@ def _command(client: Client, publisher, got: dict, velocity, seconds: float) -> 
         client.spin_for(0.1)
 
 
-def test_sim_node_shows_the_window_waits_for_a_command_then_plays_and_stops_at_the_edge(ros_env,
-                                                                                        recording) -> None:
+def test_sim_node_shows_the_window_waits_for_play_then_plays_and_stops_at_edges(ros_env, recording) -> None:
     process = start_node('ptz_sim_node', ros_env, {'sequence': str(recording), 'width': 320, 'height': 180,
                                                    'rate_hz': 10.0, 'sequence_fps': 10.0})
     client = Client('ptz_video_test')
@@ -62,7 +62,9 @@ def test_sim_node_shows_the_window_waits_for_a_command_then_plays_and_stops_at_t
         assert all(w == pytest.approx((160.0, 90.0, 40.0)) for w in waiting)
         assert all(t.results for t in got['truth'])
         got['truth'].clear()
-        _command(client, publisher, got, [0.0, 0.0, 0.0], 2.6)   # a still head: the recording plays
+        assert start_playback(client).startswith('playing from camera frame')   # the operator's "play"
+        assert start_playback(client) == 'already playing'
+        client.spin_for(2.6)   # a still head: the recording plays
         xs = [t.bbox.center.position.x for t in got['truth']]
         steps = np.round(np.diff(xs), 6)   # one frame per camera frame: STEP_PX, or 0 while held
         assert set(steps) == {0.0, STEP_PX} and np.sum(steps == STEP_PX) == FRAMES - 1

@@ -13,7 +13,8 @@ With `sequence` set (a folder of frames with groundtruth.txt, or a bag with /cam
 optionally /groundtruth) the camera is a digital PTZ over that recording instead (see video_world):
 a window into each frame, published at width x height, frame i shown at i / sequence_fps seconds,
 held or looped at the end (`sequence_end`); with `wait_for_command` the recording stays on its first
-frame until the first command arrives, so the operator picks the target before the target moves.
+frame until the first command arrives or `~/play` (std_srvs/Trigger) is called, so the operator picks
+the target before the target moves.
 """
 import math
 import sys
@@ -23,6 +24,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image, JointState
+from std_srvs.srv import Trigger
 from vision_msgs.msg import Detection2D, ObjectHypothesisWithPose
 
 from ..common.node_runner import run_node
@@ -103,6 +105,7 @@ class PtzSimNode(Node):
         self.joint_pub = self.create_publisher(JointState, 'joint_states', 10)
         self.truth_pub = self.create_publisher(Detection2D, 'groundtruth', 10)
         self.create_subscription(JointState, 'cmd', self._on_command, 10)
+        self.create_service(Trigger, '~/play', self._on_play)
         self.create_timer(1.0 / v['rate_hz'], self._step)
         self.get_logger().info(f'simulating {v["width"]}x{v["height"]} at {v["rate_hz"]} Hz, '
                                + (self._describe_video() if v['sequence'] else f'seed {v["seed"]}'))
@@ -113,7 +116,20 @@ class PtzSimNode(Node):
         text = (f'a window into {v["sequence"]} ({len(world)} frames of {width}x{height} at '
                 f'{v["sequence_fps"]} fps, {v["sequence_end"]} at the end; window {v["window_fraction"]} '
                 'of the width at zoom 1)')
-        return text + ('; on its first frame until the first command' if self.playing_from is None else '')
+        waiting = '; on its first frame until the first command or ~/play'
+        return text + (waiting if self.playing_from is None else '')
+
+    def _on_play(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """Start the recording now (a no-op when it plays already or there is none)."""
+        response.success = bool(self.values['sequence'])
+        if not response.success:
+            response.message = 'no recording: the procedural world always runs'
+        elif self.playing_from is None:
+            self.playing_from = self.frame_index
+            response.message = f'playing from camera frame {self.frame_index}'
+        else:
+            response.message = 'already playing'
+        return response
 
     def _on_command(self, msg: JointState) -> None:
         names = [self.values[k] for k in ('pan_joint', 'tilt_joint', 'zoom_joint')]

@@ -4,6 +4,10 @@ The detection source is the ground truth (`oracle`: the controller alone) or tra
 the whole system, its target set from the first frame's true box as an operator would). The
 recording waits on its first frame until the first command, then plays once: a run is the
 sequence's frames from there.
+
+The recording waits on its first frame until the first command or `/ptz_sim_node/play`: the runner
+calls play once the target is set, since a controller holding for an uncertain tracker might never
+command the head.
 """
 import math
 import os
@@ -11,8 +15,10 @@ import time
 from typing import Dict, Optional
 
 import numpy as np
+from std_srvs.srv import Trigger
 from tqdm import tqdm
 
+from ..common.client_node import ClientNode
 from ..common.launching import start_node, stop_node
 from .closed_loop import centring_errors, ORACLE_TOPIC, Recorder, Recording, TRACKER_TOPIC
 from .ptz_scene import HeadState
@@ -42,8 +48,9 @@ def run_sequence_loop(sim: Dict[str, object], frames: int, env: Dict[str, str], 
               'the simulator (or the tracker) did not start', 120.0)
         if detector == 'tracker':
             _set_target(recorder)
-        _wait(recorder, processes, lambda: recording.commands, 'the controller never moved the head', 60.0)
-        start = recording.commands[0][0]
+        asked = time.time()
+        start_playback(recorder)
+        start = min([asked] + [c[0] for c in recording.commands[:1]])  # the oracle's first command may lead
         _play(recorder, processes, start, frames, float(sim.get('sequence_fps', 10.0)), progress)
     finally:
         recorder.close()
@@ -54,17 +61,21 @@ def run_sequence_loop(sim: Dict[str, object], frames: int, env: Dict[str, str], 
 
 
 def _start_nodes(sim, detector: str, controller, tracker, env, log_dir: str) -> list:
-    source = ORACLE_TOPIC if detector == 'oracle' else TRACKER_TOPIC
+    """Start the nodes wired as ptz_sim.launch.py wires them (the oracle stands in for the tracker)."""
+    remaps = ['camera_info:=/camera/camera_info']
+    if detector == 'oracle':
+        remaps.append(f'detection:={ORACLE_TOPIC}')
+    else:
+        remaps += [f'detection:={TRACKER_TOPIC}', 'tracker_state:=/tracker_node/state']
     processes = [
         start_node('ptz_sim_node', sim, remaps=['cmd:=/ptz_controller_node/cmd'], env=env,
                    log_path=os.path.join(log_dir, 'ptz_sim_node.log')),
-        start_node('ptz_controller_node', controller,
-                   remaps=[f'detection:={source}', 'camera_info:=/camera/camera_info'], env=env,
+        start_node('ptz_controller_node', controller, remaps=remaps, env=env,
                    log_path=os.path.join(log_dir, 'ptz_controller_node.log'))]
     if detector == 'tracker':
         processes.append(start_node('tracker_node', {'threads': 1, **tracker},
-                                    remaps=['image:=/camera/image_raw'], env=env,
-                                    log_path=os.path.join(log_dir, 'tracker_node.log')))
+                                    remaps=['image:=/camera/image_raw', 'camera_info:=/camera/camera_info'],
+                                    env=env, log_path=os.path.join(log_dir, 'tracker_node.log')))
     return processes
 
 
@@ -74,6 +85,22 @@ def _wait(recorder: Recorder, processes, condition, failure: str, timeout_s: flo
         if time.monotonic() > deadline or any(p.poll() is not None for p in processes):
             raise RuntimeError(f'{failure} (see the logs)')
         recorder.spin_for(0.05)
+
+
+def start_playback(client: ClientNode, timeout_s: float = 30.0) -> str:
+    """Call `/ptz_sim_node/play` (the recording leaves its first frame); returns the answer's message."""
+    service = client.node.create_client(Trigger, '/ptz_sim_node/play')
+    try:
+        if not client.spin_until(service.service_is_ready, timeout_s):
+            raise RuntimeError('/ptz_sim_node/play did not answer')
+        future = service.call_async(Trigger.Request())
+        if not client.spin_until(future.done, timeout_s):
+            raise RuntimeError('/ptz_sim_node/play did not answer')
+        if not future.result().success:
+            raise RuntimeError(f'/ptz_sim_node/play refused: {future.result().message}')
+        return future.result().message
+    finally:
+        client.node.destroy_client(service)
 
 
 def _set_target(recorder: Recorder) -> None:
