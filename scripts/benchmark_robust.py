@@ -17,6 +17,7 @@ import math
 import os
 import pathlib
 import sys
+import time
 from typing import Dict, List
 
 import numpy as np
@@ -66,15 +67,18 @@ def real_sequences(modes: Dict[str, Tracker]) -> Dict[str, Dict[str, dict]]:
         frames = [read_rgb(p) for p in list_frames(str(folder / 'img'))]
         truth = np.asarray(read_groundtruth(str(folder / 'groundtruth.txt')), dtype=np.float64)
         for mode, tracker in modes.items():
-            aucs, states, boxes_first = [], [], None
+            aucs, states, boxes_first, seconds = [], [], None, 0.0
             for start in STARTS:
                 tracker.init(frames[0], start_box(truth[0], *start))
+                began = time.perf_counter()
                 results = [tracker.track(frame) for frame in frames[1:]]
+                seconds += time.perf_counter() - began
                 boxes = np.array([truth[0]] + [r.box_xywh for r in results])
                 aucs.append(evaluate(boxes, truth).auc)
                 if boxes_first is None:
                     boxes_first, states = boxes, [r.state for r in results]
             out[mode][folder.name] = {'auc': aucs[0], 'auc_robustness': float(np.mean(aucs)),
+                                      'ms_per_frame': 1e3 * seconds / (len(STARTS) * (len(frames) - 1)),
                                       **state_trust(boxes_first[1:], truth[1:], states)}
     return out
 
@@ -121,17 +125,18 @@ def simulation_table(results: Dict[str, List[dict]]) -> str:
 
 def real_table(results: Dict[str, Dict[str, dict]]) -> str:
     """Return a Markdown table of the real sequences: a row per mode and sequence, then the means."""
-    rows = ['| mode | sequence | AUC | AUC, 4 starts | TRACKING off target | LOST on target |',
-            '|' + '---|' * 6]
+    rows = ['| mode | sequence | AUC | AUC, 4 starts | TRACKING off target | LOST on target | ms per frame |',
+            '|' + '---|' * 7]
     for mode, by_sequence in results.items():
         for name, m in list(by_sequence.items()) + [('**mean**', _means(by_sequence))]:
             rows.append(f'| {mode} | {name} | {m["auc"]:.3f} | {m["auc_robustness"]:.3f} | '
-                        f'{_fmt(m["tracking_while_off"])} | {_fmt(m["lost_while_on"])} |')
+                        f'{_fmt(m["tracking_while_off"])} | {_fmt(m["lost_while_on"])} | '
+                        f'{m["ms_per_frame"]:.1f} |')
     return '\n'.join(rows)
 
 
 def _means(by_sequence: Dict[str, dict]) -> dict:
-    keys = ('auc', 'auc_robustness', 'tracking_while_off', 'lost_while_on')
+    keys = ('auc', 'auc_robustness', 'tracking_while_off', 'lost_while_on', 'ms_per_frame')
     return {k: mean(m[k] for m in by_sequence.values()) for k in keys}
 
 
