@@ -48,6 +48,11 @@ RECORDED = {'/camera/image_raw': (Image, 'sensor_msgs/msg/Image'),
             '/tracker_node/timing': (DiagnosticArray, 'diagnostic_msgs/msg/DiagnosticArray'),
             '/ptz_controller_node/cmd': (JointState, 'sensor_msgs/msg/JointState')}
 SIM_RATE_HZ = 15.0
+# The nodes wired as launch/ptz_sim.launch.py wires them: the tracker sees the head's motion and the
+# camera's focal length, the controller holds the head whenever the tracker is not sure.
+TRACKER_REMAPS = ['image:=/camera/image_raw', 'camera_info:=/camera/camera_info']
+CONTROLLER_REMAPS = ['detection:=/tracker_node/detection', 'camera_info:=/camera/camera_info',
+                     'tracker_state:=/tracker_node/state']
 
 
 def say(stage: str, text: str) -> None:
@@ -106,10 +111,9 @@ def run_simulation(args, env: Dict[str, str], bag: str) -> None:
         start_node('ptz_sim_node', simulator,
                    remaps=['cmd:=/ptz_controller_node/cmd'], env=env, log_path=os.path.join(logs, 'sim.log')),
         start_node('tracker_node', {'weights': args.weights, 'threads': 1},
-                   remaps=['image:=/camera/image_raw'], env=env, log_path=os.path.join(logs, 'tracker.log')),
+                   remaps=TRACKER_REMAPS, env=env, log_path=os.path.join(logs, 'tracker.log')),
         start_node('ptz_controller_node', {'image_width': 640, 'image_height': 360},
-                   remaps=['detection:=/tracker_node/detection', 'camera_info:=/camera/camera_info'], env=env,
-                   log_path=os.path.join(logs, 'controller.log')),
+                   remaps=CONTROLLER_REMAPS, env=env, log_path=os.path.join(logs, 'controller.log')),
     ]
     try:
         with BagWriter(bag, 'mcap') as writer:
@@ -156,10 +160,9 @@ def run_bag(args, env: Dict[str, str], bag: str) -> Optional[str]:
     say('1/5', f'starting tracker_node (1 thread) and ptz_controller_node for {args.bag}')
     processes = [
         start_node('tracker_node', {'weights': args.weights, 'threads': 1, 'max_frame_age_ms': 0.0},
-                   remaps=['image:=/camera/image_raw'], env=env, log_path=os.path.join(logs, 'tracker.log')),
-        start_node('ptz_controller_node', {}, remaps=['detection:=/tracker_node/detection',
-                                                      'camera_info:=/camera/camera_info'],
-                   env=env, log_path=os.path.join(logs, 'controller.log')),
+                   remaps=TRACKER_REMAPS, env=env, log_path=os.path.join(logs, 'tracker.log')),
+        start_node('ptz_controller_node', {}, remaps=CONTROLLER_REMAPS, env=env,
+                   log_path=os.path.join(logs, 'controller.log')),
     ]
     replay_args = ['--record-images', '--record-commands', '/ptz_controller_node/cmd', args.bag, bag]
     replay_args += ['--init-box', *map(str, args.box)] if args.box else ['--init', 'groundtruth']

@@ -1,5 +1,7 @@
 """The head's view at a frame's stamp (ego-motion input) and the heap trimmer of the tracker node."""
 import math
+import sys
+import threading
 
 import pytest
 
@@ -60,3 +62,27 @@ def test_the_heap_is_trimmed_at_most_once_an_interval() -> None:
     assert not trimmer.maybe_trim()
     trimmer.interval_s = 0.0
     assert trimmer.maybe_trim() and trimmer.maybe_trim()
+
+
+def test_views_can_be_asked_for_while_samples_arrive_on_another_thread() -> None:
+    head = HeadMotionBuffer(horizon=50)
+    errors = []
+
+    def push() -> None:
+        for i in range(60000):
+            head.push_joints(i * 0.01, 0.001 * i, 0.0)
+            head.push_intrinsics(i * 0.01, 500.0, 500.0, 320.0, 180.0)
+
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)  # switch threads as often as the node's tiny interval and more
+    pusher = threading.Thread(target=push)
+    pusher.start()
+    try:
+        while pusher.is_alive():
+            head.view_at(100.0)
+    except RuntimeError as exc:  # 'deque mutated during iteration' without the buffer's lock
+        errors.append(exc)
+    finally:
+        pusher.join()
+        sys.setswitchinterval(interval)
+    assert not errors

@@ -6,8 +6,9 @@ intrinsics of the nearest camera info.
 """
 import bisect
 import math
+import threading
 from collections import deque
-from typing import Deque, Optional, Tuple
+from typing import Deque, List, Optional, Tuple
 
 from siamtpn_core.robust import CameraView
 
@@ -15,42 +16,52 @@ MAX_GAP_S = 0.25  # a frame farther than this from every joint sample gets no vi
 
 
 class HeadMotionBuffer:
-    """Recent (stamp, pan, tilt) samples and (stamp, fx, fy, cx, cy) intrinsics."""
+    """Recent (stamp, pan, tilt) samples and (stamp, fx, fy, cx, cy) intrinsics.
+
+    Thread-safe: the node's subscriptions push while its inference thread asks for views.
+    """
 
     def __init__(self, horizon: int = 200) -> None:
         self._joints: Deque[Tuple[float, float, float]] = deque(maxlen=horizon)
         self._intrinsics: Deque[Tuple[float, float, float, float, float]] = deque(maxlen=horizon)
+        self._lock = threading.Lock()
 
     def push_joints(self, stamp_s: float, pan: float, tilt: float) -> None:
         """Add a head pose; samples out of order are dropped."""
-        if not self._joints or stamp_s > self._joints[-1][0]:
-            self._joints.append((stamp_s, pan, tilt))
+        with self._lock:
+            if not self._joints or stamp_s > self._joints[-1][0]:
+                self._joints.append((stamp_s, pan, tilt))
 
     def push_intrinsics(self, stamp_s: float, fx: float, fy: float, cx: float, cy: float) -> None:
         """Add a camera's intrinsics (fx changes with zoom); non-positive focal lengths are ignored."""
-        if fx > 0 and fy > 0 and (not self._intrinsics or stamp_s > self._intrinsics[-1][0]):
-            self._intrinsics.append((stamp_s, fx, fy, cx, cy))
+        with self._lock:
+            if fx > 0 and fy > 0 and (not self._intrinsics or stamp_s > self._intrinsics[-1][0]):
+                self._intrinsics.append((stamp_s, fx, fy, cx, cy))
 
     def view_at(self, stamp_s: float) -> Optional[CameraView]:
         """Return the view at `stamp_s`, or None when no joint sample or intrinsics are near enough."""
-        pose = self._pose_at(stamp_s)
-        if pose is None or not self._intrinsics:
+        with self._lock:
+            joints, intrinsics = list(self._joints), list(self._intrinsics)
+        pose = _pose_at(joints, stamp_s)
+        if pose is None or not intrinsics:
             return None
-        _, fx, fy, cx, cy = min(self._intrinsics, key=lambda sample: abs(sample[0] - stamp_s))
+        _, fx, fy, cx, cy = min(intrinsics, key=lambda sample: abs(sample[0] - stamp_s))
         return CameraView(pose[0], pose[1], fx, fy, cx, cy)
 
-    def _pose_at(self, stamp_s: float) -> Optional[Tuple[float, float]]:
-        if not self._joints:
-            return None
-        stamps = [sample[0] for sample in self._joints]
-        i = bisect.bisect_left(stamps, stamp_s)
-        if 0 < i < len(stamps):
-            (t0, pan0, tilt0), (t1, pan1, tilt1) = self._joints[i - 1], self._joints[i]
-            if t1 - t0 <= 2 * MAX_GAP_S:
-                a = (stamp_s - t0) / (t1 - t0)
-                return pan0 + a * math.remainder(pan1 - pan0, 2 * math.pi), tilt0 + a * (tilt1 - tilt0)
-        nearest = min((self._joints[j] for j in (i - 1, i) if 0 <= j < len(stamps)),
-                      key=lambda sample: abs(sample[0] - stamp_s))
-        if abs(nearest[0] - stamp_s) <= MAX_GAP_S:
-            return nearest[1], nearest[2]
+
+def _pose_at(joints: List[Tuple[float, float, float]], stamp_s: float) -> Optional[Tuple[float, float]]:
+    """Head angles at `stamp_s`: interpolated between the two samples around it, else the nearest."""
+    if not joints:
         return None
+    stamps = [sample[0] for sample in joints]
+    i = bisect.bisect_left(stamps, stamp_s)
+    if 0 < i < len(stamps):
+        (t0, pan0, tilt0), (t1, pan1, tilt1) = joints[i - 1], joints[i]
+        if t1 - t0 <= 2 * MAX_GAP_S:
+            a = (stamp_s - t0) / (t1 - t0)
+            return pan0 + a * math.remainder(pan1 - pan0, 2 * math.pi), tilt0 + a * (tilt1 - tilt0)
+    nearest = min((joints[j] for j in (i - 1, i) if 0 <= j < len(stamps)),
+                  key=lambda sample: abs(sample[0] - stamp_s))
+    if abs(nearest[0] - stamp_s) <= MAX_GAP_S:
+        return nearest[1], nearest[2]
+    return None
