@@ -23,6 +23,8 @@ setup(
     description='SiamTPN visual tracker and PTZ controller as ROS 2 nodes',
     license='Apache-2.0',
     tests_require=['pytest'],
+    # setuptools >= 72 ignores tests_require; colcon test then finds pytest through the test extra
+    extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
             'tracker_node = siamtpn_ros.tracking.tracker_node:main',
