@@ -12,6 +12,7 @@ from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from siamtpn_core.evaluation.metrics import iou as box_iou
 from siamtpn_core.robust import CameraView, RobustTracker
 from siamtpn_core.tracker import Tracker, TrackState
 from .ptz_control import AxisGains, PtzLaw, ZoomGains
@@ -124,11 +125,7 @@ def _offset(rendered, camera: CameraModel) -> Tuple[float, float]:
 
 def iou(a: Sequence[float], b: Sequence[float]) -> float:
     """Intersection over union of two x, y, w, h boxes (0 when either is empty)."""
-    x1, y1 = max(a[0], b[0]), max(a[1], b[1])
-    x2, y2 = min(a[0] + a[2], b[0] + b[2]), min(a[1] + a[3], b[1] + b[3])
-    inter = max(0.0, x2 - x1) * max(0.0, y2 - y1)
-    union = a[2] * a[3] + b[2] * b[3] - inter
-    return inter / union if union > 0 else 0.0
+    return float(box_iou([a], [b])[0])
 
 
 def loop_metrics(run: LoopRun, rate_hz: float = 15.0) -> dict:
