@@ -4,8 +4,8 @@ import math
 import pytest
 
 from siamtpn_ros.ptz.ptz_control import (angular_errors, AxisController, AxisGains, CommandHistory,
-                                         intrinsics_from_fov, TargetRateEstimator, ZoomController, zoom_rate,
-                                         ZoomGains)
+                                         HeadPoseHistory, intrinsics_from_fov, PtzLaw, TargetRateEstimator,
+                                         ZoomController, zoom_rate, ZoomGains)
 
 DT = 1 / 30
 
@@ -96,3 +96,65 @@ def test_feedforward_is_added_before_the_limits() -> None:
 def test_bad_gains_are_reported() -> None:
     assert AxisGains(kp=-1.0).problems() and AxisGains(max_rate=0.0).problems()
     assert ZoomGains(target_fraction=1.5).problems() and not ZoomGains().problems()
+
+
+CAMERA = (*intrinsics_from_fov(60.0, 640, 360), 640, 360)
+NODE_GAINS = AxisGains(kp=4.0, ki=0.1, kd=0.05, integral_limit=0.5, deadband=0.005, max_rate=1.5,
+                       max_accel=4.0)  # ptz_controller_node's defaults
+
+
+def _box_at(pan_error: float, tilt_error: float) -> tuple:
+    """A 40 px box whose centre lies at the given angles from the optical axis."""
+    fx, fy, cx, cy, _, _ = CAMERA
+    u, v = cx + fx * math.tan(pan_error), cy + fy * math.tan(tilt_error)
+    return (u - 20.0, v - 20.0, 40.0, 40.0)
+
+
+def test_head_pose_history_interpolates_and_refuses_gaps() -> None:
+    history = HeadPoseHistory(max_gap_s=0.5)
+    history.record(1.0, 0.0, 1.0)
+    history.record(1.2, 0.2, 0.8)
+    history.record(1.1, 9.0, 9.0)  # older than the newest: ignored
+    assert history.at(1.05) == pytest.approx((0.05, 0.95))
+    assert history.at(1.4) == pytest.approx((0.2, 0.8))  # just after the newest: the last pose
+    assert history.at(0.9) is None and history.at(1.8) is None
+    history.record(2.0, 0.0, 0.0)
+    assert history.at(1.6) is None  # 0.8 s between the samples around it: too far apart to trust
+
+
+def _end_stop_run(observe: bool, seconds: float = 8.0) -> list:
+    """The head against an end stop: it never turns, the target stays 0.1 rad below the centre."""
+    law = PtzLaw(NODE_GAINS, ZoomGains(), period_s=DT)
+    tilts = []
+    for k in range(int(seconds / DT)):
+        t = k * DT
+        if observe:
+            law.observe_head(t, 0.0, 0.0)
+        _, tilt, _ = law.step(_box_at(0.0, 0.1), 0.0, t if k % 2 == 0 else None, t, CAMERA)
+        tilts.append(tilt)
+    return tilts
+
+
+def test_a_head_at_an_end_stop_does_not_wind_the_command_up_when_its_pose_is_measured() -> None:
+    measured = _end_stop_run(observe=True)
+    # P on the 0.1 rad error, plus the bounded integral: about 0.4 rad/s against the stop, steady.
+    assert max(measured) < NODE_GAINS.kp * 0.1 + NODE_GAINS.ki * NODE_GAINS.integral_limit + 0.02
+    assert abs(measured[-1] - measured[len(measured) // 2]) < 0.06
+    # From the commanded angles alone the unmoved target seems to move at the commanded rate, and
+    # the feedforward drives the command to the rate limit (what the real-footage demo showed).
+    assert _end_stop_run(observe=False)[-1] == pytest.approx(NODE_GAINS.max_rate)
+
+
+def test_measured_poses_still_give_the_feedforward_of_a_moving_target() -> None:
+    """A head that turns as commanded (one tick late) follows a target at 0.3 rad/s with a small error."""
+    law = PtzLaw(NODE_GAINS, ZoomGains(), period_s=DT)
+    head, output, errors = 0.0, 0.0, []
+    for k in range(int(6.0 / DT)):
+        t = k * DT
+        head += output * DT
+        law.observe_head(t, head, 0.0)
+        error = 0.3 * t - head
+        output, _, _ = law.step(_box_at(error, 0.0), 0.0, t, t, CAMERA)
+        errors.append(error)
+    assert law.rate_estimators[0].rate == pytest.approx(0.3, abs=0.02)
+    assert max(abs(e) for e in errors[-60:]) < 0.01

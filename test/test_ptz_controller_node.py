@@ -98,6 +98,29 @@ def test_node_ignores_stale_detections(controller):
     assert not [c for c in commands if any(c.velocity)], 'acted on a detection older than timeout_s'
 
 
+def test_node_at_an_end_stop_keeps_a_steady_command_when_joint_states_say_the_head_is_held(controller):
+    """The head reports the same pose while the target stays below the centre (a tilt end stop).
+
+    From its own commands alone the node would take the unmoved target for one moving at the
+    commanded rate and ramp the feedforward to max_rate (1.5) within about a second.
+    """
+    client, publisher, commands = controller
+    joints = client.node.create_publisher(JointState, '/joint_states', 10)
+    client.spin_for(0.6)
+    commands.clear()
+    for _ in range(80):  # 4 s at 20 Hz
+        pose = JointState(name=['pan_joint', 'tilt_joint', 'zoom_joint'], position=[0.2, -0.3, 1.0])
+        pose.header.stamp = client.node.get_clock().now().to_msg()
+        joints.publish(pose)
+        publisher.publish(detection_at(640, 500, client.node))  # 0.125 rad below the centre
+        client.spin_for(0.05)
+    tilts = [c.velocity[1] for c in commands if any(c.velocity)]
+    assert len(tilts) > 40
+    # kp 4 on 0.125 rad, plus at most ki * integral_limit: about 0.55 rad/s, not rising.
+    assert max(tilts) < 0.65 and tilts[-1] > 0.4, tilts[-20:]
+    client.node.destroy_publisher(joints)
+
+
 def test_node_refuses_bad_parameters(controller):
     client, _, _ = controller
     result = client.set_parameters('ptz_controller_node', {'max_rate': -1.0})[0]

@@ -204,6 +204,43 @@ class CommandHistory:
         return pan, tilt
 
 
+class HeadPoseHistory:
+    """The head's measured pan and tilt (controller frame, rad) by stamp, from its joint states.
+
+    The target's own angular rate is its angle in a fixed frame over time: head angle plus the image
+    error. Taken from the commanded angles, a head that does not turn as commanded (an end stop, a
+    slow or stalled drive) makes the target seem to move at the commanded rate, and the feedforward
+    then commands more: the command runs away. Measured angles at each image's stamp avoid that.
+    """
+
+    def __init__(self, horizon_s: float = 2.0, max_gap_s: float = 0.5) -> None:
+        self.horizon_s = horizon_s
+        self.max_gap_s = max_gap_s
+        self._samples: Deque[Tuple[float, float, float]] = deque()  # (stamp, pan, tilt)
+
+    def clear(self) -> None:
+        self._samples.clear()
+
+    def record(self, stamp_s: float, pan: float, tilt: float) -> None:
+        """Add a measured pose; samples older than the newest are ignored."""
+        if self._samples and stamp_s <= self._samples[-1][0]:
+            return
+        self._samples.append((stamp_s, pan, tilt))
+        while self._samples[0][0] < stamp_s - self.horizon_s:
+            self._samples.popleft()
+
+    def at(self, stamp_s: float) -> Optional[Tuple[float, float]]:
+        """Return the pose at `stamp_s`, interpolated; None when no samples lie close enough around it."""
+        samples = list(self._samples)
+        for (t0, pan0, tilt0), (t1, pan1, tilt1) in zip(samples, samples[1:]):
+            if t0 <= stamp_s <= t1 and t1 - t0 <= self.max_gap_s:
+                a = (stamp_s - t0) / (t1 - t0)
+                return pan0 + a * (pan1 - pan0), tilt0 + a * (tilt1 - tilt0)
+        if samples and 0.0 <= stamp_s - samples[-1][0] <= self.max_gap_s:
+            return samples[-1][1], samples[-1][2]  # just after the newest sample: the head's last pose
+        return None
+
+
 Camera = Tuple[float, float, float, float, int, int]  # fx, fy, cx, cy, width, height
 
 
@@ -211,7 +248,9 @@ class PtzLaw:
     """The whole control law of one head: a detection's box in, pan/tilt/zoom rates out, per tick.
 
     Pan and tilt: the angular error of the box centre, less the rotation commanded since its image
-    was taken, through a PID each, plus a feedforward of the target's own angular rate. Zoom: the
+    was taken, through a PID each, plus a feedforward of the target's own angular rate (from the
+    measured head pose at the image's stamp when `observe_head` has it, else from the commanded
+    angles). Zoom: the
     box's size through the hysteresis controller. Outputs are in the controller's frame (positive
     pan output = target to the right); the caller applies the head's sign conventions.
     """
@@ -222,6 +261,8 @@ class PtzLaw:
         self.zoom = ZoomController(zoom)
         self.history = CommandHistory()
         self.rate_estimators = (TargetRateEstimator(), TargetRateEstimator())
+        self.head_poses = HeadPoseHistory()  # measurements: kept across resets
+        self._rates_measured: Optional[bool] = None  # the estimators' source: measured or commanded
         self.period_s = period_s
         self.feedforward = feedforward
         self.compensate_latency = compensate_latency
@@ -240,6 +281,10 @@ class PtzLaw:
         self.history.clear()
         self.last_update = None
 
+    def observe_head(self, stamp_s: float, pan: float, tilt: float) -> None:
+        """Record the head's measured angles (controller frame, rad) at `stamp_s` (the images' clock)."""
+        self.head_poses.record(stamp_s, pan, tilt)
+
     def step(self, box_xywh: Tuple[float, float, float, float], age_s: float, fresh_seen_s: Optional[float],
              now_s: float, camera: Camera) -> Tuple[float, float, float]:
         """Rates for this tick: (pan, tilt) outputs in rad/s and the zoom rate in 1/s.
@@ -253,15 +298,29 @@ class PtzLaw:
         self.commanded = [self.commanded[0] + self.pan.output * dt, self.commanded[1] + self.tilt.output * dt]
         fx, fy, cx, cy, width, height = camera
         x, y, w, h = box_xywh
-        errors = angular_errors(x + w / 2, y + h / 2, fx, fy, cx, cy)
+        errors = raw_errors = angular_errors(x + w / 2, y + h / 2, fx, fy, cx, cy)
         if self.compensate_latency:
             turned = self.history.turned_since(now_s - age_s, now_s)
             errors = (errors[0] - turned[0], errors[1] - turned[1])
         if fresh_seen_s is not None:
-            for estimator, commanded, error in zip(self.rate_estimators, self.commanded, errors):
-                estimator.update(fresh_seen_s, commanded + error)
+            self._estimate_target_rates(fresh_seen_s, raw_errors, errors)
         pan_ff, tilt_ff = (self.feedforward * e.rate for e in self.rate_estimators)
         pan_output = self.pan.update(errors[0], dt, pan_ff)
         tilt_output = self.tilt.update(errors[1], dt, tilt_ff)
         self.history.record(now_s, pan_output, tilt_output)
         return pan_output, tilt_output, self.zoom.update(box_xywh, width, height)
+
+    def _estimate_target_rates(self, seen_s: float, raw_errors: Tuple[float, float],
+                               errors_now: Tuple[float, float]) -> None:
+        measured = self.head_poses.at(seen_s)
+        if measured is not None:  # head pose and error both at the image's exposure
+            angles = (measured[0] + raw_errors[0], measured[1] + raw_errors[1])
+        else:
+            angles = (self.commanded[0] + errors_now[0], self.commanded[1] + errors_now[1])
+        source_measured = measured is not None
+        if source_measured != self._rates_measured:  # the two frames differ by an offset: start over
+            self._rates_measured = source_measured
+            for estimator in self.rate_estimators:
+                estimator.reset()
+        for estimator, angle in zip(self.rate_estimators, angles):
+            estimator.update(seen_s, angle)

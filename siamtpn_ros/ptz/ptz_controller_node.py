@@ -1,4 +1,5 @@
 """ptz_controller_node: keeps the tracked target centred and sized with pan/tilt/zoom velocity commands."""
+import math
 import sys
 import time
 from typing import List, Optional
@@ -81,6 +82,7 @@ class PtzControllerNode(Node):
         self.create_subscription(Detection2D, 'detection', self._on_detection, 10)
         self.create_subscription(CameraInfo, 'camera_info', self._on_camera_info, 10)
         self.create_subscription(String, 'tracker_state', self._on_tracker_state, TRACKER_STATE_QOS)
+        self.create_subscription(JointState, 'joint_states', self._on_joint_states, 10)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.timer = self.create_timer(1.0 / self.values['rate_hz'], self._step)
 
@@ -105,6 +107,18 @@ class PtzControllerNode(Node):
     def _on_camera_info(self, msg: CameraInfo) -> None:
         if msg.k[0] > 0 and msg.k[4] > 0 and msg.width > 0 and msg.height > 0:
             self.camera = msg
+
+    def _on_joint_states(self, msg: JointState) -> None:
+        """Record the head's measured pose in the law's frame (the inverse of `_publish`'s signs)."""
+        names = list(msg.name)
+        pan, tilt = self.values['pan_joint'], self.values['tilt_joint']
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        if pan not in names or tilt not in names or len(msg.position) != len(names) or stamp == 0:
+            return
+        pan_angle, tilt_angle = msg.position[names.index(pan)], msg.position[names.index(tilt)]
+        if math.isfinite(pan_angle) and math.isfinite(tilt_angle):
+            self.law.observe_head(stamp, -self.values['pan_sign'] * pan_angle,
+                                  self.values['tilt_sign'] * tilt_angle)
 
     def _on_tracker_state(self, msg: String) -> None:
         """Act only while the tracker is TRACKING: UNCERTAIN, LOST or IDLE stop the head at once."""
