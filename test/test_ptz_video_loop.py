@@ -1,4 +1,8 @@
-"""The digital PTZ camera over DDS: ptz_sim_node on a recording, and the closed loop on a shared sequence."""
+"""The digital PTZ camera over DDS: ptz_sim_node on a recording, and the closed loop on a shared sequence.
+
+ptz_sim_node alone is launched by launch_pytest; the closed loop runs through `run_sequence_loop`, the
+runner that `scripts/ptz_closed_loop.py` uses (it starts its nodes itself), so that is what is tested.
+"""
 import math
 
 import numpy as np
@@ -7,8 +11,10 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from vision_msgs.msg import Detection2D
 
+import launch_helpers  # first: it skips the module where launch_pytest is not installed
+import launch_pytest
 from conftest import require, SEQUENCES
-from ros_harness import Client, start_node, stop_node
+from ros_harness import Client
 from siamtpn_core.sequences import write_sequence
 from siamtpn_ros.ptz.closed_loop import Recording
 from siamtpn_ros.ptz.ptz_scene import CameraModel
@@ -46,14 +52,21 @@ def _command(client: Client, publisher, got: dict, velocity, seconds: float) -> 
         client.spin_for(0.1)
 
 
-def test_sim_node_shows_the_window_waits_for_play_then_plays_and_stops_at_edges(ros_env, recording) -> None:
-    process = start_node('ptz_sim_node', ros_env, {'sequence': str(recording), 'width': 320, 'height': 180,
-                                                   'rate_hz': 10.0, 'sequence_fps': 10.0})
+@launch_pytest.fixture
+def sim_on_recording(ros_env: dict, recording) -> launch_helpers.LaunchFixture:
+    parameters = {'sequence': str(recording), 'width': 320, 'height': 180, 'rate_hz': 10.0,
+                  'sequence_fps': 10.0}
+    return launch_helpers.isolated(ros_env, launch_helpers.LaunchedNode('ptz_sim_node', parameters))
+
+
+@pytest.mark.launch(fixture=sim_on_recording)
+def test_sim_node_shows_the_window_waits_for_play_then_plays_and_stops_at_edges(sim_on_recording) -> None:
+    launched = sim_on_recording[1]
     client = Client('ptz_video_test')
     got = _listen(client)
     publisher = client.node.create_publisher(JointState, '/cmd', RELIABLE)
     try:
-        assert client.spin_until(lambda: len(got['truth']) >= 4 and got['info'], 60), stop_node(process)
+        assert client.spin_until(lambda: len(got['truth']) >= 4 and got['info'], 60), launched.output()
         image, info = got['image'][-1], got['info'][-1]
         assert (image.width, image.height, info.width, info.height) == (320, 180, 320, 180)
         assert info.k[0] == pytest.approx(CameraModel(320, 180, 60.0).intrinsics(1.0)[0])
@@ -76,15 +89,22 @@ def test_sim_node_shows_the_window_waits_for_play_then_plays_and_stops_at_edges(
         assert got['joints'][-1].velocity[0] == 0.0
     finally:
         client.close()
-        assert stop_node(process) is not None
-    assert process.returncode == 0
+    yield
+    launched.assert_stopped_on_sigint()
 
 
-def test_sim_node_refuses_an_unusable_recording_with_its_path(ros_env, tmp_path) -> None:
-    missing = tmp_path / 'no_such_sequence'
-    process = start_node('ptz_sim_node', ros_env, {'sequence': str(missing)})
-    output, _ = process.communicate(timeout=30)
-    assert process.returncode != 0 and str(missing) in output
+@launch_pytest.fixture
+def sim_on_missing_recording(ros_env: dict, tmp_path) -> launch_helpers.LaunchFixture:
+    node = launch_helpers.LaunchedNode('ptz_sim_node', {'sequence': str(tmp_path / 'no_such_sequence')})
+    return launch_helpers.isolated(ros_env, node)
+
+
+@pytest.mark.launch(fixture=sim_on_missing_recording)
+def test_sim_node_refuses_an_unusable_recording_with_its_path(sim_on_missing_recording, tmp_path) -> None:
+    launched = sim_on_missing_recording[1]
+    code = launched.wait_for_exit(30)
+    assert code is not None and code != 0
+    assert str(tmp_path / 'no_such_sequence') in launched.output()
 
 
 def test_closed_loop_on_a_shared_sequence_keeps_the_target_in_the_window(ros_env, tmp_path) -> None:

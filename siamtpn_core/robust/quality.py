@@ -43,6 +43,11 @@ class TrackQuality:
         self.smoothed = score
         self.misses = 0
 
+    @property
+    def missed(self) -> bool:
+        """Whether the last frame folded in was a miss (too low a score, or the wrong look)."""
+        return self.misses > 0
+
     def update(self, evidence: FrameEvidence, s: QualitySettings) -> TrackState:
         """Fold in one frame and return the state it leaves."""
         self.smoothed = (1 - s.smoothing) * self.smoothed + s.smoothing * evidence.score

@@ -124,7 +124,7 @@ class RobustTracker(Tracker):
         candidates = self._candidates(image, prior)
         chosen, evidence = self._choose(image, candidates, predicted)
         state = self._quality.update(evidence, self._quality_settings())
-        return self._conclude(image, chosen, evidence, state)
+        return self._conclude(image, chosen, state)
 
     # --- one search ------------------------------------------------------------------------
     def _candidates(self, image: np.ndarray, prior: Sequence[float]) -> List[Candidate]:
@@ -185,9 +185,7 @@ class RobustTracker(Tracker):
                     -self.robust.max_distractors:]
 
     # --- the decision ----------------------------------------------------------------------
-    def _conclude(self, image: np.ndarray, chosen: Candidate, evidence: FrameEvidence,
-                  state: TrackState) -> TrackResult:
-        miss = evidence.score < self._quality_settings().lost_score or not evidence.looks_right
+    def _conclude(self, image: np.ndarray, chosen: Candidate, state: TrackState) -> TrackResult:
         if state is TrackState.TRACKING:
             self._state = self._measured(chosen)
             self._refresh_look(image)
@@ -197,7 +195,7 @@ class RobustTracker(Tracker):
             # Coast on the prediction, slowing down: an untrusted box must not teach the filter a motion.
             self._motion.slow_down(0.8)
             self._state = self._motion.box
-        elif state is TrackState.UNCERTAIN and not miss:
+        elif state is TrackState.UNCERTAIN and not self._quality.missed:
             self._state = chosen.box_xywh
         recovered = self._set_status(state, image.shape[:2])
         return TrackResult(self._state, chosen.score, self._status, recovered)

@@ -106,6 +106,7 @@ def _control(law: PtzLaw, head: PtzHead, camera: CameraModel, box: Box, publishe
              last_detection: float, holds: bool, timeout_s: float) -> float:
     """One controller tick as ptz_controller_node makes it; returns the time of the last detection."""
     intrinsics = (*camera.intrinsics(head.state.zoom), camera.width, camera.height)
+    law.observe_head(t, -head.state.pan, head.state.tilt)  # the joint states, in the law's frame
     if published:
         pan, tilt, zoom = law.step(box, 0.0, t, t, intrinsics)
         head.set_command(-pan, tilt, zoom)  # REP 103 signs, as the node's defaults
