@@ -7,6 +7,8 @@ import pytest
 
 from ros_harness import bag_test_sequence, run_tool
 from siamtpn_core.evaluation.metrics import evaluate
+from siamtpn_ros.bags.evaluate import timing_statistics
+from siamtpn_ros.bags.run_analysis import RunRecord, summarize
 
 BOX = [[10.0, 20.0, 10.0, 10.0]] * 4
 
@@ -73,3 +75,13 @@ def test_malformed_inputs_give_clear_errors(tmp_path, ros_env) -> None:
     result = run_tool('bag_replay', truncated, tmp_path / 'o3', env=ros_env)
     assert result.returncode == 2 and str(truncated) in result.stderr
     assert 'unreadable bag' in result.stderr or 'damaged bag' in result.stderr, result.stderr
+
+
+def test_evaluate_and_run_summary_count_the_frames_dropped_while_tracking_alike() -> None:
+    states = ['IDLE', 'IDLE', 'TRACKING', 'TRACKING', 'UNCERTAIN', 'TRACKING']
+    dropped = [2, 3, 3, 4, 4, 6]  # the node's count from its start: 3 before tracking, 3 while
+    timings = [{'state': s, 'dropped_frames': str(d), 'total_ms': '10.0', 'latency_ms': '12.0'}
+               for s, d in zip(states, dropped)]
+    run = RunRecord(frames=list(range(len(states))), timings=dict(enumerate(timings)), init_stamp=1)
+    assert timing_statistics(timings)['dropped_frames'] == 3
+    assert summarize(run)['dropped_frames'] == 3
