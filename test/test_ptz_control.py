@@ -4,8 +4,9 @@ import math
 import pytest
 
 from siamtpn_ros.ptz.ptz_control import (angular_errors, AxisController, AxisGains, CommandHistory,
-                                         HeadPoseHistory, intrinsics_from_fov, PtzLaw, TargetRateEstimator,
-                                         ZoomController, zoom_rate, ZoomGains)
+                                         head_pose_in_law_frame, HeadPoseHistory, intrinsics_from_fov,
+                                         joint_velocities, PtzLaw, TargetRateEstimator, ZoomController,
+                                         zoom_rate, ZoomGains)
 
 DT = 1 / 30
 
@@ -111,15 +112,37 @@ def _box_at(pan_error: float, tilt_error: float) -> tuple:
 
 
 def test_head_pose_history_interpolates_and_refuses_gaps() -> None:
-    history = HeadPoseHistory(max_gap_s=0.5)
+    history = HeadPoseHistory(max_gap_s=0.5, max_hold_s=0.15)
     history.record(1.0, 0.0, 1.0)
     history.record(1.2, 0.2, 0.8)
     history.record(1.1, 9.0, 9.0)  # older than the newest: ignored
     assert history.at(1.05) == pytest.approx((0.05, 0.95))
-    assert history.at(1.4) == pytest.approx((0.2, 0.8))  # just after the newest: the last pose
-    assert history.at(0.9) is None and history.at(1.8) is None
+    assert history.at(1.3) == pytest.approx((0.2, 0.8))  # just after the newest: the last pose
+    assert history.at(0.9) is None and history.at(1.4) is None  # before it all; held too long
     history.record(2.0, 0.0, 0.0)
     assert history.at(1.6) is None  # 0.8 s between the samples around it: too far apart to trust
+
+
+def test_head_pose_history_unwraps_a_continuous_pan() -> None:
+    history = HeadPoseHistory()
+    history.record(0.0, math.pi - 0.05, 0.0)
+    history.record(0.1, -math.pi + 0.05, 0.0)  # 0.1 rad further on, reported across the ±π seam
+    assert history.at(0.05)[0] == pytest.approx(math.pi)
+    assert history.at(0.1)[0] == pytest.approx(math.pi + 0.05)
+
+
+@pytest.mark.parametrize('pan_sign, tilt_sign', [(1.0, 1.0), (-1.0, 1.0), (1.0, -1.0), (-1.0, -1.0)])
+def test_a_head_executing_the_commands_reports_poses_that_map_back_to_the_outputs(pan_sign, tilt_sign):
+    names = ['zoom_joint', 'tilt_joint', 'pan_joint']  # any order
+    positions = [1.0, -0.2, 0.3]
+    start = head_pose_in_law_frame(names, positions, 'pan_joint', 'tilt_joint', pan_sign, tilt_sign)
+    pan_rate, tilt_rate = joint_velocities(0.4, -0.1, pan_sign, tilt_sign)  # target right and above
+    positions = [1.0, -0.2 + tilt_rate * 0.5, 0.3 + pan_rate * 0.5]       # the head turns for 0.5 s
+    end = head_pose_in_law_frame(names, positions, 'pan_joint', 'tilt_joint', pan_sign, tilt_sign)
+    assert (end[0] - start[0], end[1] - start[1]) == pytest.approx((0.2, -0.05))
+    assert pan_rate < 0 if pan_sign > 0 else pan_rate > 0  # REP 103: turning right is negative pan
+    assert head_pose_in_law_frame(names[:2], positions, 'pan_joint', 'tilt_joint', 1.0, 1.0) is None
+    assert head_pose_in_law_frame(names, [1.0, math.nan, 0.0], 'pan_joint', 'tilt_joint', 1.0, 1.0) is None
 
 
 def _end_stop_run(observe: bool, seconds: float = 8.0) -> list:

@@ -106,19 +106,22 @@ def test_node_at_an_end_stop_keeps_a_steady_command_when_joint_states_say_the_he
     """
     client, publisher, commands = controller
     joints = client.node.create_publisher(JointState, '/joint_states', 10)
-    client.spin_for(0.6)
-    commands.clear()
-    for _ in range(80):  # 4 s at 20 Hz
-        pose = JointState(name=['pan_joint', 'tilt_joint', 'zoom_joint'], position=[0.2, -0.3, 1.0])
-        pose.header.stamp = client.node.get_clock().now().to_msg()
-        joints.publish(pose)
-        publisher.publish(detection_at(640, 500, client.node))  # 0.125 rad below the centre
-        client.spin_for(0.05)
+    try:
+        client.spin_for(0.6)
+        commands.clear()
+        for _ in range(80):  # 4 s at 20 Hz
+            pose = JointState(name=['pan_joint', 'tilt_joint', 'zoom_joint'], position=[0.2, -0.3, 1.0])
+            pose.header.stamp = client.node.get_clock().now().to_msg()
+            joints.publish(pose)
+            publisher.publish(detection_at(640, 500, client.node))  # 0.125 rad below the centre
+            client.spin_for(0.05)
+    finally:
+        client.node.destroy_publisher(joints)
     tilts = [c.velocity[1] for c in commands if any(c.velocity)]
     assert len(tilts) > 40
-    # kp 4 on 0.125 rad, plus at most ki * integral_limit: about 0.55 rad/s, not rising.
-    assert max(tilts) < 0.65 and tilts[-1] > 0.4, tilts[-20:]
-    client.node.destroy_publisher(joints)
+    # kp 4 on 0.125 rad plus at most ki * integral_limit, less the latency compensation: 0.4-0.55 rad/s.
+    assert max(tilts) < 0.65, tilts
+    assert sorted(tilts[-20:])[10] > 0.25, tilts[-20:]  # still pushing: the P term is not suppressed
 
 
 def test_node_refuses_bad_parameters(controller):

@@ -50,14 +50,16 @@ def timing_statistics(timings: Sequence[Dict[str, str]]) -> Dict[str, float]:
     """Tracker FPS (from the median step), latency p50/p95 and dropped frames, over tracked frames.
 
     The node's `dropped_frames` counts from its start; the frames dropped while tracking are the
-    difference between the last and the first tracked timing (as `run_analysis.summarize` counts them).
+    difference between the last and the first tracked timing (`run_analysis.summarize` counts from the
+    first tracked timing to the run's last; the two agree on a run that ends tracking). A node that
+    restarted within the bag counts from zero again: never below zero here.
     """
     tracked = [t for t in timings if t.get('state') not in (None, 'IDLE')]
     if not tracked:
         return {}
     total = np.asarray([float(t['total_ms']) for t in tracked])
     latency = np.asarray([float(t['latency_ms']) for t in tracked if t.get('latency_ms') not in ('', None)])
-    dropped = int(tracked[-1].get('dropped_frames', 0)) - int(tracked[0].get('dropped_frames', 0))
+    dropped = max(0, int(tracked[-1].get('dropped_frames', 0)) - int(tracked[0].get('dropped_frames', 0)))
     stats = {'fps': float(1000.0 / np.median(total)), 'step_p50_ms': float(np.median(total)),
              'dropped_frames': dropped}
     if latency.size:

@@ -2,7 +2,7 @@
 import math
 from dataclasses import dataclass
 from collections import deque
-from typing import Deque, Optional, Tuple
+from typing import Deque, Optional, Sequence, Tuple
 
 
 @dataclass(frozen=True)
@@ -213,18 +213,25 @@ class HeadPoseHistory:
     then commands more: the command runs away. Measured angles at each image's stamp avoid that.
     """
 
-    def __init__(self, horizon_s: float = 2.0, max_gap_s: float = 0.5) -> None:
+    def __init__(self, horizon_s: float = 2.0, max_gap_s: float = 0.5, max_hold_s: float = 0.15) -> None:
         self.horizon_s = horizon_s
-        self.max_gap_s = max_gap_s
-        self._samples: Deque[Tuple[float, float, float]] = deque()  # (stamp, pan, tilt)
+        self.max_gap_s = max_gap_s  # samples further apart are not interpolated between
+        self.max_hold_s = max_hold_s  # how long after the newest sample its pose still stands
+        self._samples: Deque[Tuple[float, float, float]] = deque()  # (stamp, pan unwrapped, tilt)
 
     def clear(self) -> None:
         self._samples.clear()
 
     def record(self, stamp_s: float, pan: float, tilt: float) -> None:
-        """Add a measured pose; samples older than the newest are ignored."""
-        if self._samples and stamp_s <= self._samples[-1][0]:
-            return
+        """Add a measured pose; samples older than the newest are ignored.
+
+        Pan is unwrapped (a continuous-pan head reports it within ±π): only differences matter here.
+        """
+        if self._samples:
+            last_stamp, last_pan, _ = self._samples[-1]
+            if stamp_s <= last_stamp:
+                return
+            pan = last_pan + math.remainder(pan - last_pan, 2 * math.pi)
         self._samples.append((stamp_s, pan, tilt))
         while self._samples[0][0] < stamp_s - self.horizon_s:
             self._samples.popleft()
@@ -236,9 +243,35 @@ class HeadPoseHistory:
             if t0 <= stamp_s <= t1 and t1 - t0 <= self.max_gap_s:
                 a = (stamp_s - t0) / (t1 - t0)
                 return pan0 + a * (pan1 - pan0), tilt0 + a * (tilt1 - tilt0)
-        if samples and 0.0 <= stamp_s - samples[-1][0] <= self.max_gap_s:
+        if samples and 0.0 <= stamp_s - samples[-1][0] <= self.max_hold_s:
             return samples[-1][1], samples[-1][2]  # just after the newest sample: the head's last pose
         return None
+
+
+def joint_velocities(pan_output: float, tilt_output: float, pan_sign: float,
+                     tilt_sign: float) -> Tuple[float, float]:
+    """The law's pan/tilt outputs as the head's joint velocities (REP 103: positive pan turns left).
+
+    A positive pan output means the target is to the right, so the head must turn right: a negative
+    pan velocity with the default signs.
+    """
+    return -pan_sign * pan_output, tilt_sign * tilt_output
+
+
+def head_pose_in_law_frame(names: Sequence[str], positions: Sequence[float], pan_joint: str, tilt_joint: str,
+                           pan_sign: float, tilt_sign: float) -> Optional[Tuple[float, float]]:
+    """Pan and tilt of a JointState's positions in the law's frame, or None if it lacks them.
+
+    The inverse of `joint_velocities`: a head that executes the commands reports positions whose
+    changes are the integrated outputs.
+    """
+    names = list(names)
+    if pan_joint not in names or tilt_joint not in names or len(positions) != len(names):
+        return None
+    pan, tilt = positions[names.index(pan_joint)], positions[names.index(tilt_joint)]
+    if not (math.isfinite(pan) and math.isfinite(tilt)):
+        return None
+    return -pan_sign * pan, tilt_sign * tilt
 
 
 Camera = Tuple[float, float, float, float, int, int]  # fx, fy, cx, cy, width, height

@@ -1,5 +1,4 @@
 """ptz_controller_node: keeps the tracked target centred and sized with pan/tilt/zoom velocity commands."""
-import math
 import sys
 import time
 from typing import List, Optional
@@ -13,7 +12,8 @@ from std_msgs.msg import String
 from vision_msgs.msg import Detection2D
 
 from ..common.node_runner import run_node
-from .ptz_control import AxisGains, intrinsics_from_fov, PtzLaw, ZoomGains
+from .ptz_control import (AxisGains, head_pose_in_law_frame, intrinsics_from_fov, joint_velocities, PtzLaw,
+                          ZoomGains)
 
 # The tracker publishes its state latched and only on change: take the last one on connecting.
 TRACKER_STATE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -109,16 +109,12 @@ class PtzControllerNode(Node):
             self.camera = msg
 
     def _on_joint_states(self, msg: JointState) -> None:
-        """Record the head's measured pose in the law's frame (the inverse of `_publish`'s signs)."""
-        names = list(msg.name)
-        pan, tilt = self.values['pan_joint'], self.values['tilt_joint']
         stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        if pan not in names or tilt not in names or len(msg.position) != len(names) or stamp == 0:
-            return
-        pan_angle, tilt_angle = msg.position[names.index(pan)], msg.position[names.index(tilt)]
-        if math.isfinite(pan_angle) and math.isfinite(tilt_angle):
-            self.law.observe_head(stamp, -self.values['pan_sign'] * pan_angle,
-                                  self.values['tilt_sign'] * tilt_angle)
+        v = self.values
+        pose = head_pose_in_law_frame(msg.name, msg.position, v['pan_joint'], v['tilt_joint'],
+                                      v['pan_sign'], v['tilt_sign'])
+        if pose is not None and stamp > 0:  # unstamped poses cannot be matched to images
+            self.law.observe_head(stamp, *pose)
 
     def _on_tracker_state(self, msg: String) -> None:
         """Act only while the tracker is TRACKING: UNCERTAIN, LOST or IDLE stop the head at once."""
@@ -173,8 +169,7 @@ class PtzControllerNode(Node):
                bbox.size_x, bbox.size_y)
         pan, tilt, zoom = self.law.step(box, self._detection_age(), self._fresh_seen(), now,
                                         self._intrinsics())
-        # REP 103: positive pan turns left, so a target right of centre needs a negative pan rate.
-        self._publish(-self.values['pan_sign'] * pan, self.values['tilt_sign'] * tilt, zoom)
+        self._publish(*joint_velocities(pan, tilt, self.values['pan_sign'], self.values['tilt_sign']), zoom)
         self.active = True
 
     def _publish(self, pan: float, tilt: float, zoom: float) -> None:

@@ -15,7 +15,7 @@ import numpy as np
 from siamtpn_core.evaluation.metrics import iou as box_iou
 from siamtpn_core.robust import CameraView, RobustTracker
 from siamtpn_core.tracker import Tracker, TrackState
-from .ptz_control import AxisGains, PtzLaw, ZoomGains
+from .ptz_control import AxisGains, joint_velocities, PtzLaw, ZoomGains
 from .ptz_scene import CameraModel, HeadLimits, HeadState, PtzHead, PtzWorld, scripted_pan_rate, SceneEvent
 
 Box = Tuple[float, float, float, float]
@@ -106,10 +106,10 @@ def _control(law: PtzLaw, head: PtzHead, camera: CameraModel, box: Box, publishe
              last_detection: float, holds: bool, timeout_s: float) -> float:
     """One controller tick as ptz_controller_node makes it; returns the time of the last detection."""
     intrinsics = (*camera.intrinsics(head.state.zoom), camera.width, camera.height)
-    law.observe_head(t, -head.state.pan, head.state.tilt)  # the joint states, in the law's frame
+    law.observe_head(t, -head.state.pan, head.state.tilt)  # the joint states (head_pose_in_law_frame's signs)
     if published:
         pan, tilt, zoom = law.step(box, 0.0, t, t, intrinsics)
-        head.set_command(-pan, tilt, zoom)  # REP 103 signs, as the node's defaults
+        head.set_command(*joint_velocities(pan, tilt, 1.0, 1.0), zoom)  # the node's default signs
         return t
     if holds or t - last_detection > timeout_s:  # the state says hold, or the detections stopped
         head.set_command(0.0, 0.0, 0.0)
