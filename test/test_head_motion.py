@@ -2,6 +2,7 @@
 import math
 import sys
 import threading
+import time
 
 import pytest
 
@@ -86,3 +87,27 @@ def test_views_can_be_asked_for_while_samples_arrive_on_another_thread() -> None
         pusher.join()
         sys.setswitchinterval(interval)
     assert not errors
+
+
+def test_a_frame_waits_for_the_joint_state_of_its_own_stamp_that_arrives_after_it() -> None:
+    head = buffer_with_intrinsics()
+    head.push_joints(0.0, 0.0, 0.0)
+    late = threading.Timer(0.01, head.push_joints, (0.1, 0.05, 0.0))  # the frame's own pose, 10 ms late
+    late.start()
+    started = time.monotonic()
+    assert head.wait_for_joints(0.1, timeout_s=1.0)
+    assert time.monotonic() - started < 0.5
+    assert head.view_at(0.1).pan == pytest.approx(0.05)  # not the sample before: a frame's rotation short
+    late.join()
+
+
+def test_no_wait_without_a_live_joint_stream_and_a_bounded_wait_with_one() -> None:
+    head = buffer_with_intrinsics()
+    started = time.monotonic()
+    assert not head.wait_for_joints(1.0, timeout_s=1.0)  # no joint states at all
+    head.push_joints(0.0, 0.0, 0.0)
+    assert not head.wait_for_joints(0.0 + 2 * MAX_GAP_S, timeout_s=1.0)  # the stream stopped long ago
+    assert time.monotonic() - started < 0.2
+    assert not head.wait_for_joints(0.1, timeout_s=0.05)  # live, but the sample never comes: 50 ms
+    assert time.monotonic() - started < 0.5
+    assert head.wait_for_joints(0.0, timeout_s=1.0)  # already there

@@ -250,7 +250,7 @@ class HeadPoseHistory:
 
 def joint_velocities(pan_output: float, tilt_output: float, pan_sign: float,
                      tilt_sign: float) -> Tuple[float, float]:
-    """The law's pan/tilt outputs as the head's joint velocities (REP 103: positive pan turns left).
+    """Return the law's pan/tilt outputs as the head's joint velocities (REP 103: positive pan turns left).
 
     A positive pan output means the target is to the right, so the head must turn right: a negative
     pan velocity with the default signs.
@@ -260,7 +260,7 @@ def joint_velocities(pan_output: float, tilt_output: float, pan_sign: float,
 
 def head_pose_in_law_frame(names: Sequence[str], positions: Sequence[float], pan_joint: str, tilt_joint: str,
                            pan_sign: float, tilt_sign: float) -> Optional[Tuple[float, float]]:
-    """Pan and tilt of a JointState's positions in the law's frame, or None if it lacks them.
+    """Return pan and tilt of a JointState's positions in the law's frame, or None if it lacks them.
 
     The inverse of `joint_velocities`: a head that executes the commands reports positions whose
     changes are the integrated outputs.

@@ -2,11 +2,15 @@
 
 Joint states and camera infos arrive on their own topics at their own rates; each frame asks for the
 view in force at its stamp: the head angles interpolated between the two nearest joint samples, the
-intrinsics of the nearest camera info.
+intrinsics of the nearest camera info. A frame often arrives before the joint state of its own stamp
+(a camera driver publishes the image first): `wait_for_joints` lets the frame wait a few milliseconds
+for it, since the view of the sample before is one frame's rotation short, and the next frame's
+correction then twice as large.
 """
 import bisect
 import math
 import threading
+import time
 from collections import deque
 from typing import Deque, List, Optional, Tuple
 
@@ -25,18 +29,36 @@ class HeadMotionBuffer:
         self._joints: Deque[Tuple[float, float, float]] = deque(maxlen=horizon)
         self._intrinsics: Deque[Tuple[float, float, float, float, float]] = deque(maxlen=horizon)
         self._lock = threading.Lock()
+        self._joint_arrived = threading.Condition(self._lock)
 
     def push_joints(self, stamp_s: float, pan: float, tilt: float) -> None:
         """Add a head pose; samples out of order are dropped."""
         with self._lock:
             if not self._joints or stamp_s > self._joints[-1][0]:
                 self._joints.append((stamp_s, pan, tilt))
+                self._joint_arrived.notify_all()
 
     def push_intrinsics(self, stamp_s: float, fx: float, fy: float, cx: float, cy: float) -> None:
         """Add a camera's intrinsics (fx changes with zoom); non-positive focal lengths are ignored."""
         with self._lock:
             if fx > 0 and fy > 0 and (not self._intrinsics or stamp_s > self._intrinsics[-1][0]):
                 self._intrinsics.append((stamp_s, fx, fy, cx, cy))
+
+    def wait_for_joints(self, stamp_s: float, timeout_s: float) -> bool:
+        """Wait (at most `timeout_s`) for a joint sample at or after `stamp_s`; True once there is one.
+
+        Returns at once when no joint states are coming (none yet, or the last one is MAX_GAP_S older
+        than the frame): a frame never waits for a stream that is not there.
+        """
+        deadline = time.monotonic() + timeout_s
+        with self._joint_arrived:
+            while True:
+                if self._joints and self._joints[-1][0] >= stamp_s:
+                    return True
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or not self._joints or stamp_s - self._joints[-1][0] > MAX_GAP_S:
+                    return False
+                self._joint_arrived.wait(remaining)
 
     def view_at(self, stamp_s: float) -> Optional[CameraView]:
         """Return the view at `stamp_s`, or None when no joint sample or intrinsics are near enough."""

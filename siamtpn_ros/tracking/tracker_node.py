@@ -37,6 +37,7 @@ from ..common.allocator import HeapTrimmer
 from ..common.node_runner import run_node
 
 THROTTLE_S = 2.0
+EGO_MOTION_WAIT_S = 0.03  # how long a frame waits for the joint state of its own stamp
 
 
 @dataclass
@@ -332,7 +333,10 @@ class TrackerNode(Node):
 
     def _track(self, image: np.ndarray, header):
         if isinstance(self.tracker, RobustTracker):
-            view = self._head.view_at(seconds_of(header))
+            stamp = seconds_of(header)
+            if self._param('ego_motion'):
+                self._head.wait_for_joints(stamp, EGO_MOTION_WAIT_S)
+            view = self._head.view_at(stamp)
             motion = (self._last_view, view) if view is not None and self._last_view is not None else None
             self._last_view = view
             result = self.tracker.track(image, camera_motion=motion)
