@@ -112,6 +112,16 @@ def _echo_detection(cli: Cli, timeout: float = 60) -> dict:
     return yaml.safe_load(result.stdout.split('---')[0])
 
 
+def _visible_truth(cli: Cli, timeout: float = 90) -> dict:
+    """The simulator's ground truth once the target is in view (under load it may have drifted out)."""
+    def visible(result) -> bool:
+        truth = yaml.safe_load(result.stdout.split('---')[0]) if result.returncode == 0 else None
+        return bool(truth and truth['results'] and truth['bbox']['size_x'] > 0)
+    result = cli.until('ros2 topic echo --once /groundtruth', visible, timeout=timeout)
+    assert visible(result), f'the target never came into view: {result.stdout[:500]} {result.stderr[-500:]}'
+    return yaml.safe_load(result.stdout.split('---')[0])
+
+
 def test_ros2_run_param_topic_and_service_as_the_readme_says(cli):
     sequence = require(SEQUENCES / 'vot_bag', 'real evaluation sequence')
     truth = [tuple(float(v) for v in line.split(',')) for line in
@@ -147,8 +157,7 @@ def test_ros2_launch_ptz_sim_tracks_and_ctrl_c_stops_every_node(cli):
     expected = {'/ptz_sim_node', '/tracker_node', '/ptz_controller_node'}
     nodes = cli.until('ros2 node list', lambda r: expected <= set(r.stdout.split()), timeout=90)
     assert expected <= set(nodes.stdout.split()), nodes.stdout + launch.log_path.read_text()[-2000:]
-    truth = yaml.safe_load(cli.run('ros2 topic echo --once /groundtruth', timeout=60).stdout.split('---')[0])
-    b = truth['bbox']
+    b = _visible_truth(cli)['bbox']
     box = (b['center']['position']['x'] - b['size_x'] / 2, b['center']['position']['y'] - b['size_y'] / 2,
            b['size_x'], b['size_y'])
     taken = cli.until(_box_command(box), lambda r: 'Set parameter successful' in r.stdout, timeout=30)
