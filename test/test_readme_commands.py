@@ -14,6 +14,7 @@ import signal
 import subprocess
 import sys
 import time
+from typing import Optional
 
 import pytest
 import yaml
@@ -106,20 +107,32 @@ def _box_command(box) -> str:
     return template.replace('[410, 230, 60, 120]', '[' + ', '.join(str(int(round(v))) for v in box) + ']')
 
 
+def _echoed(text: str) -> Optional[dict]:
+    """The first message `ros2 topic echo` printed, as YAML.
+
+    Echo also prints a best-effort subscription's lost-message events as blocks of their own
+    ("A message was lost!!! ... ---"): not messages, so they are skipped.
+    """
+    for block in text.split('---'):
+        if block.strip() and not block.lstrip().startswith('A message was lost'):
+            return yaml.safe_load(block)
+    return None
+
+
 def _echo_detection(cli: Cli, timeout: float = 60) -> dict:
     result = cli.run(readme_command('ros2 topic echo --once /tracker_node/detection'), timeout=timeout)
     assert result.returncode == 0, result.stderr
-    return yaml.safe_load(result.stdout.split('---')[0])
+    return _echoed(result.stdout)
 
 
 def _visible_truth(cli: Cli, timeout: float = 90) -> dict:
     """The simulator's ground truth once the target is in view (under load it may have drifted out)."""
     def visible(result) -> bool:
-        truth = yaml.safe_load(result.stdout.split('---')[0]) if result.returncode == 0 else None
+        truth = _echoed(result.stdout) if result.returncode == 0 else None
         return bool(truth and truth['results'] and truth['bbox']['size_x'] > 0)
     result = cli.until('ros2 topic echo --once /groundtruth', visible, timeout=timeout)
     assert visible(result), f'the target never came into view: {result.stdout[:500]} {result.stderr[-500:]}'
-    return yaml.safe_load(result.stdout.split('---')[0])
+    return _echoed(result.stdout)
 
 
 def test_ros2_run_param_topic_and_service_as_the_readme_says(cli):
@@ -141,7 +154,7 @@ def test_ros2_run_param_topic_and_service_as_the_readme_says(cli):
     time.sleep(3.0)  # the echo subscribes first; then the sequence moves on
     go.touch()
     assert echo.wait(timeout=60) == 0
-    detection = yaml.safe_load(echo.log_path.read_text().split('---')[0])
+    detection = _echoed(echo.log_path.read_text())
     centre = detection['bbox']['center']['position']
     x, y, w, h = truth[1]
     assert abs(centre['x'] - (x + w / 2)) < 0.5 * w and abs(centre['y'] - (y + h / 2)) < 0.5 * h, detection
