@@ -1,9 +1,14 @@
-"""Builders of the messages tracker_node publishes."""
+"""Builders of the messages tracker_node publishes, and reading a header's stamp."""
 from typing import Dict, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from std_msgs.msg import Header
 from vision_msgs.msg import Detection2D, ObjectHypothesisWithPose
+
+
+def seconds_of(header: Header) -> float:
+    """Return a header's stamp in seconds."""
+    return header.stamp.sec + header.stamp.nanosec * 1e-9
 
 
 def detection(header: Header, box_xywh: Sequence[float], score: float, class_id: str,

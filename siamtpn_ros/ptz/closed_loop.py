@@ -16,16 +16,12 @@ from sensor_msgs.msg import JointState
 from vision_msgs.msg import Detection2D
 
 from ..common.client_node import ClientNode
+from ..common.messages import seconds_of
 from ..common.launching import start_node, stop_node
 
 RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
 ORACLE_TOPIC = '/oracle/detection'
 TRACKER_TOPIC = '/tracker_node/detection'
-
-
-def stamp_seconds(header) -> float:
-    """Return a header stamp in seconds."""
-    return header.stamp.sec + header.stamp.nanosec * 1e-9
 
 
 def _box(msg: Detection2D) -> Tuple[float, float, float, float]:
@@ -65,23 +61,23 @@ class Recorder(ClientNode):
 
     def _on_truth(self, msg: Detection2D) -> None:
         visible = bool(msg.results)
-        self.recording.truth.append((stamp_seconds(msg.header), *_box(msg), visible))
+        self.recording.truth.append((seconds_of(msg.header), *_box(msg), visible))
         if self.relaying and visible:
             self.oracle.publish(msg)
 
     def _on_detection(self, msg: Detection2D) -> None:
         score = msg.results[0].hypothesis.score if msg.results else 1.0
-        self.recording.detections.append((stamp_seconds(msg.header), *_box(msg), score))
+        self.recording.detections.append((seconds_of(msg.header), *_box(msg), score))
 
     def _on_command(self, msg: JointState) -> None:
         self.recording.commands.append((time.time(), *[float(v) for v in msg.velocity]))
 
     def _on_joints(self, msg: JointState) -> None:
-        self.recording.joints.append((stamp_seconds(msg.header), *msg.position, *msg.velocity))
+        self.recording.joints.append((seconds_of(msg.header), *msg.position, *msg.velocity))
 
     def _on_timing(self, msg: DiagnosticArray) -> None:
         values = {kv.key: kv.value for kv in msg.status[0].values}
-        values['stamp'] = str(stamp_seconds(msg.header))
+        values['stamp'] = str(seconds_of(msg.header))
         self.recording.timings.append(values)
 
 

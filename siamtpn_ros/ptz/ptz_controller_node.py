@@ -11,6 +11,7 @@ from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import String
 from vision_msgs.msg import Detection2D
 
+from ..common.messages import seconds_of
 from ..common.node_runner import run_node
 from .ptz_control import (AxisGains, head_pose_in_law_frame, intrinsics_from_fov, joint_velocities, PtzLaw,
                           ZoomGains)
@@ -109,7 +110,7 @@ class PtzControllerNode(Node):
             self.camera = msg
 
     def _on_joint_states(self, msg: JointState) -> None:
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        stamp = seconds_of(msg.header)
         v = self.values
         pose = head_pose_in_law_frame(msg.name, msg.position, v['pan_joint'], v['tilt_joint'],
                                       v['pan_sign'], v['tilt_sign'])

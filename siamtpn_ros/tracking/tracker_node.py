@@ -25,6 +25,7 @@ from siamtpn_core.errors import SiamTPNError
 from siamtpn_core.robust import RobustConfig, RobustTracker
 
 from ..common import messages
+from ..common.messages import seconds_of
 from . import tracker_parameters as params
 from .frame_buffer import FrameBuffer
 from .cdr_image import parse_compressed, parse_image, RawCompressedImage
@@ -50,10 +51,6 @@ class InitRequest:
 
 def stamp_of(msg) -> tuple:
     return (msg.header.stamp.sec, msg.header.stamp.nanosec)
-
-
-def seconds_of(header) -> float:
-    return header.stamp.sec + header.stamp.nanosec * 1e-9
 
 
 # Latched: a late subscriber (the PTZ controller, a UI) learns the current state at once.
