@@ -4,6 +4,8 @@ import subprocess
 from typing import Dict, List, Optional
 
 import numpy as np
+from sensor_msgs.msg import CameraInfo, Image, JointState
+from vision_msgs.msg import Detection2D
 
 from conftest import EXECUTABLES
 from siamtpn_ros.common.client_node import ClientNode
@@ -74,6 +76,15 @@ class Client(ClientNode):
         result = super().set_parameters(node_name, values, timeout)
         assert result is not None, f'{node_name}/set_parameters did not answer'
         return [result]
+
+    def listen_to_simulator(self, qos) -> Dict[str, list]:
+        """Collect what ptz_sim_node publishes: image, camera info, joint states and ground truth."""
+        got = {name: [] for name in ('image', 'info', 'joints', 'truth')}
+        topics = ((Image, '/camera/image_raw', 'image'), (CameraInfo, '/camera/camera_info', 'info'),
+                  (JointState, '/joint_states', 'joints'), (Detection2D, '/groundtruth', 'truth'))
+        for kind, topic, name in topics:
+            self.node.create_subscription(kind, topic, got[name].append, qos)
+        return got
 
 
 def moving_square_sequence(count: int, height: int = 240, width: int = 320, seed: int = 3):

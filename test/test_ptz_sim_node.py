@@ -3,8 +3,7 @@ import math
 
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import CameraInfo, Image, JointState
-from vision_msgs.msg import Detection2D
+from sensor_msgs.msg import JointState
 
 import launch_helpers  # first: it skips the module where launch_pytest is not installed
 import launch_pytest
@@ -24,13 +23,8 @@ def sim_launch(ros_env: dict) -> launch_helpers.LaunchFixture:
 @pytest.mark.launch(fixture=sim_launch)
 def test_sim_node_publishes_consistent_topics(sim_launch) -> None:
     client = Client('ptz_sim_test')
-    got = {name: [] for name in ('image', 'info', 'joints', 'truth')}
-    n = client.node
-    n.create_subscription(Image, '/camera/image_raw', got['image'].append, RELIABLE)
-    n.create_subscription(CameraInfo, '/camera/camera_info', got['info'].append, RELIABLE)
-    n.create_subscription(JointState, '/joint_states', got['joints'].append, RELIABLE)
-    n.create_subscription(Detection2D, '/groundtruth', got['truth'].append, RELIABLE)
-    command = n.create_publisher(JointState, '/cmd', RELIABLE)
+    got = client.listen_to_simulator(RELIABLE)
+    command = client.node.create_publisher(JointState, '/cmd', RELIABLE)
     try:
         ready = client.spin_until(lambda: len(got['truth']) >= 3 and len(got['image']) >= 3, 60)
         assert ready, sim_launch[1].output()

@@ -9,8 +9,7 @@ import math
 import numpy as np
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import CameraInfo, Image, JointState
-from vision_msgs.msg import Detection2D
+from sensor_msgs.msg import JointState
 
 import launch_helpers  # first: it skips the module where launch_pytest is not installed
 import launch_pytest
@@ -32,16 +31,6 @@ def recording(tmp_path_factory):
     return write_sequence(tmp_path_factory.mktemp('recording') / 'seq', [texture] * FRAMES, boxes, '.png')
 
 
-def _listen(client: Client) -> dict:
-    got = {name: [] for name in ('image', 'info', 'joints', 'truth')}
-    n = client.node
-    n.create_subscription(Image, '/camera/image_raw', got['image'].append, RELIABLE)
-    n.create_subscription(CameraInfo, '/camera/camera_info', got['info'].append, RELIABLE)
-    n.create_subscription(JointState, '/joint_states', got['joints'].append, RELIABLE)
-    n.create_subscription(Detection2D, '/groundtruth', got['truth'].append, RELIABLE)
-    return got
-
-
 def _command(client: Client, publisher, got: dict, velocity, seconds: float) -> None:
     for _ in range(int(seconds * 10)):
         publisher.publish(JointState(name=['pan_joint', 'tilt_joint', 'zoom_joint'], velocity=velocity))
@@ -59,7 +48,7 @@ def sim_on_recording(ros_env: dict, recording) -> launch_helpers.LaunchFixture:
 def test_sim_node_shows_the_window_waits_for_play_then_plays_and_stops_at_edges(sim_on_recording) -> None:
     launched = sim_on_recording[1]
     client = Client('ptz_video_test')
-    got = _listen(client)
+    got = client.listen_to_simulator(RELIABLE)
     publisher = client.node.create_publisher(JointState, '/cmd', RELIABLE)
     try:
         assert client.spin_until(lambda: len(got['truth']) >= 4 and got['info'], 60), launched.output()
