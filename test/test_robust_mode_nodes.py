@@ -5,9 +5,10 @@ tracker is not sure.
 """
 import asyncio
 import time
-from typing import Iterator, List
+from typing import Iterator, List, Tuple
 
 import pytest
+from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import String
@@ -56,8 +57,12 @@ class RobustClient(launch_helpers.LaunchedTracker):
         assert self.client.spin_until(lambda: self.joints.get_subscription_count() > 0
                                       and self.info.get_subscription_count() > 0, 30)
 
-    def publish_head(self, pan: float, tilt: float, camera_view) -> None:
-        """Publish the head's pose and the intrinsics stamped now, a little before the next frame."""
+    def publish_head(self, pan: float, tilt: float, camera_view) -> Tuple[int, int]:
+        """Publish the head's pose and the intrinsics stamped now; return the stamp (sec, nanosec).
+
+        The frame taken at this pose carries the same stamp, as a camera's exposure and its head's
+        joint sample do: the node's view of it is then this pose however late either arrives.
+        """
         stamp = self.client.node.get_clock().now().to_msg()
         joints = JointState(name=['pan_joint', 'tilt_joint', 'zoom_joint'], position=[pan, tilt, 1.0])
         info = CameraInfo(width=640, height=360)
@@ -65,7 +70,10 @@ class RobustClient(launch_helpers.LaunchedTracker):
         joints.header.stamp = info.header.stamp = stamp
         self.joints.publish(joints)
         self.info.publish(info)
-        self.client.spin_for(0.1)  # both reach the node before the frame stamped after them
+        for publisher in (self.joints, self.info):
+            assert publisher.wait_for_all_acked(Duration(seconds=10)), 'the node did not take the head pose'
+        self.client.spin_for(0.1)  # and its callback ran before the frame comes
+        return stamp.sec, stamp.nanosec
 
 
 @pytest.fixture(scope='module')
@@ -105,14 +113,14 @@ def test_the_head_motion_moves_the_search_as_the_core_tracker_with_the_same_view
     rendered = [world.render(HeadState(pan=p, tilt=t), 0.0) for p, t in poses]
     views = [view(p, t) for p, t in poses]
     core = RobustTracker.from_checkpoint(str(DEFAULT_MODEL))
-    robust_node.publish_head(*poses[0], views[0])
-    robust_node.publish(encode(rendered[0].image, 'rgb8'))
+    stamp = robust_node.publish_head(*poses[0], views[0])
+    robust_node.publish(encode(rendered[0].image, 'rgb8'), stamp=stamp)
     ok, reason = robust_node.set_target(list(rendered[0].box_xywh))
     assert ok, reason
     core.init(rendered[0].image, rendered[0].box_xywh)
     for i in range(1, len(poses)):
-        robust_node.publish_head(*poses[i], views[i])
-        timing = robust_node.publish(encode(rendered[i].image, 'rgb8'))
+        stamp = robust_node.publish_head(*poses[i], views[i])
+        timing = robust_node.publish(encode(rendered[i].image, 'rgb8'), stamp=stamp)
         expected = core.track(rendered[i].image, camera_motion=(views[i - 1], views[i]))
         assert timing['state'] == 'TRACKING' == expected.state.value
         assert robust_node.last_box() == pytest.approx(expected_centre_size(expected.box_xywh), abs=1e-9)

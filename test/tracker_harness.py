@@ -4,7 +4,7 @@ import struct
 import tempfile
 import time
 import zlib
-from typing import Callable, Optional, Union
+from typing import Callable, Optional, Tuple, Union
 
 import cv2
 import numpy as np
@@ -116,9 +116,9 @@ class TrackerClient:
         self.client.spin_for(0.3)
         self.timings.clear()
 
-    def publish(self, msg, wait_timing: bool = True) -> dict:
-        """Publish one frame stamped now; wait for its timing message when tracking."""
-        self.stamp = divmod(time.time_ns(), 1_000_000_000)
+    def publish(self, msg, wait_timing: bool = True, stamp: Optional[Tuple[int, int]] = None) -> dict:
+        """Publish one frame stamped `stamp` (sec, nanosec; default now); wait for its timing if tracking."""
+        self.stamp = stamp or divmod(time.time_ns(), 1_000_000_000)
         (msg.header.stamp.sec, msg.header.stamp.nanosec), msg.header.frame_id = self.stamp, 'camera'
         count = len(self.timings)
         (self.compressed_pub if isinstance(msg, CompressedImage) else self.image_pub).publish(msg)
