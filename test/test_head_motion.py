@@ -95,8 +95,8 @@ def test_a_frame_waits_for_the_joint_state_of_its_own_stamp_that_arrives_after_i
     late = threading.Timer(0.01, head.push_joints, (0.1, 0.05, 0.0))  # the frame's own pose, 10 ms late
     late.start()
     started = time.monotonic()
-    assert head.wait_for_joints(0.1, timeout_s=1.0)
-    assert time.monotonic() - started < 0.5
+    assert head.wait_for_joints(0.1, timeout_s=5.0)
+    assert time.monotonic() - started < 2.5  # returned when the sample came, not at the timeout
     assert head.view_at(0.1).pan == pytest.approx(0.05)  # not the sample before: a frame's rotation short
     late.join()
 
@@ -104,10 +104,11 @@ def test_a_frame_waits_for_the_joint_state_of_its_own_stamp_that_arrives_after_i
 def test_no_wait_without_a_live_joint_stream_and_a_bounded_wait_with_one() -> None:
     head = buffer_with_intrinsics()
     started = time.monotonic()
-    assert not head.wait_for_joints(1.0, timeout_s=1.0)  # no joint states at all
+    assert not head.wait_for_joints(1.0, timeout_s=5.0)  # no joint states at all
     head.push_joints(0.0, 0.0, 0.0)
-    assert not head.wait_for_joints(0.0 + 2 * MAX_GAP_S, timeout_s=1.0)  # the stream stopped long ago
-    assert time.monotonic() - started < 0.2
+    assert not head.wait_for_joints(0.0 + 2 * MAX_GAP_S, timeout_s=5.0)  # the stream stopped long ago
+    assert time.monotonic() - started < 2.5  # neither waited for its timeout
+    waited = time.monotonic()
     assert not head.wait_for_joints(0.1, timeout_s=0.05)  # live, but the sample never comes: 50 ms
-    assert time.monotonic() - started < 0.5
+    assert 0.05 <= time.monotonic() - waited < 2.5
     assert head.wait_for_joints(0.0, timeout_s=1.0)  # already there

@@ -1,6 +1,5 @@
 """Image message fields to RGB without cv_bridge: every encoding, padding, byte order, bad input."""
 import struct
-import time
 
 import cv2
 import numpy as np
@@ -81,13 +80,15 @@ def test_compressed_size_is_read_from_the_header(data) -> None:
     assert compressed_to_rgb('x', data).shape == (24, 32, 3)
 
 
-def test_decompression_bomb_is_refused_before_decoding() -> None:
+def test_decompression_bomb_is_refused_before_decoding(monkeypatch) -> None:
     bomb = png_declaring(20000, 20000)
     assert len(bomb) < 200_000 and compressed_size(bomb) == (20000, 20000)
-    start = time.perf_counter()
+
+    def decoder_reached(*_):
+        raise AssertionError('the payload was handed to the decoder')  # 1.2 GB and seconds for the bomb
+    monkeypatch.setattr(cv2, 'imdecode', decoder_reached)
     with pytest.raises(ImageConversionError, match='above max_image_pixels'):
         compressed_to_rgb('png', bomb, max_pixels=4096 * 4096)
-    assert time.perf_counter() - start < 0.05  # the 1.2 GB decode would take seconds
     jpeg = bytearray(_jpeg())
     sof = next(i for i in range(2, len(jpeg) - 1) if jpeg[i] == 0xFF and jpeg[i + 1] == 0xC0)
     jpeg[sof + 5:sof + 9] = struct.pack('>HH', 60000, 60000)

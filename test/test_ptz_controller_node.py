@@ -1,5 +1,6 @@
 """ptz_controller_node launched for the module (launch_pytest), over DDS: signs, timeout, refusals."""
 import asyncio
+import time
 from typing import Iterator, List, Tuple
 
 import pytest
@@ -61,13 +62,17 @@ def test_node_command_signs_follow_rep103(controller, u, v, pan_sign, tilt_sign)
     client, publisher, commands = controller
     client.spin_for(0.6)
     commands.clear()
-    for _ in range(10):
+
+    def active() -> list:
+        return [c for c in commands if any(c.velocity)]
+    deadline = time.monotonic() + 15.0  # at 20 Hz this takes 0.15 s; a loaded machine may take longer
+    while len(active()) < 3 and time.monotonic() < deadline:
         publisher.publish(detection_at(u, v, client.node))
         client.spin_for(0.05)
-    active = [c for c in commands if any(c.velocity)]
-    assert active, 'no command while detections arrive'
-    pan, tilt, _ = active[-1].velocity
-    assert list(active[-1].name) == ['pan_joint', 'tilt_joint', 'zoom_joint']
+    last = active()[-1] if active() else None
+    assert last is not None, 'no command while detections arrive'
+    pan, tilt, _ = last.velocity
+    assert list(last.name) == ['pan_joint', 'tilt_joint', 'zoom_joint']
     assert (pan > 0) - (pan < 0) == pan_sign and (tilt > 0) - (tilt < 0) == tilt_sign
     assert all(abs(c.velocity[0]) <= 1.5 and abs(c.velocity[1]) <= 1.5 for c in commands)
 

@@ -1,5 +1,6 @@
 """ptz_sim_node launched (launch_pytest) and heard over DDS: image, camera info, joints and truth agree."""
 import math
+import time
 
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -26,7 +27,10 @@ def test_sim_node_publishes_consistent_topics(sim_launch) -> None:
     got = client.listen_to_simulator(RELIABLE)
     command = client.node.create_publisher(JointState, '/cmd', RELIABLE)
     try:
-        ready = client.spin_until(lambda: len(got['truth']) >= 3 and len(got['image']) >= 3, 60)
+        def truth_of_the_last_image() -> bool:   # an image comes before its truth
+            return len(got['image']) >= 3 and any(t.header.stamp == got['image'][-1].header.stamp
+                                                  for t in got['truth'])
+        ready = client.spin_until(truth_of_the_last_image, 60)
         assert ready, sim_launch[1].output()
         image = got['image'][-1]
         truth = [t for t in got['truth'] if t.header.stamp == image.header.stamp]
@@ -35,7 +39,11 @@ def test_sim_node_publishes_consistent_topics(sim_launch) -> None:
         fx_before = got['info'][-1].k[0]
         assert fx_before == pytest.approx(160 / math.tan(math.radians(30)))
         zoom_in = JointState(name=['pan_joint', 'tilt_joint', 'zoom_joint'], velocity=[0.0, 0.0, 0.5])
-        for _ in range(10):
+        deadline = time.monotonic() + 30.0   # 0.5 s of simulated time at 0.5 / s; the simulator's pace
+
+        def zoomed() -> bool:
+            return got['info'][-1].k[0] > 1.2 * fx_before and got['joints'][-1].position[2] > 1.2
+        while not zoomed() and time.monotonic() < deadline:
             command.publish(zoom_in)
             client.spin_for(0.1)
         assert got['info'][-1].k[0] > 1.2 * fx_before

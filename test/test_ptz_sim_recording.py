@@ -5,6 +5,7 @@ its own: in test_ptz_sim_node.py, after that module's module-scoped launch, thes
 launches never started their process (launch_pytest, seen here).
 """
 import math
+import time
 
 import numpy as np
 import pytest
@@ -31,10 +32,15 @@ def recording(tmp_path_factory):
     return write_sequence(tmp_path_factory.mktemp('recording') / 'seq', [texture] * FRAMES, boxes, '.png')
 
 
-def _command(client: Client, publisher, got: dict, velocity, seconds: float) -> None:
-    for _ in range(int(seconds * 10)):
+def _command_until(client: Client, publisher, velocity, done, timeout: float = 30.0) -> bool:
+    """Command `velocity` every 0.1 s until `done()`; whether it came (the simulator ticks at its pace)."""
+    deadline = time.monotonic() + timeout
+    while not done():
+        if time.monotonic() > deadline:
+            return False
         publisher.publish(JointState(name=['pan_joint', 'tilt_joint', 'zoom_joint'], velocity=velocity))
         client.spin_for(0.1)
+    return True
 
 
 @launch_pytest.fixture
@@ -62,14 +68,23 @@ def test_sim_node_shows_the_window_waits_for_play_then_plays_and_stops_at_edges(
         got['truth'].clear()
         assert start_playback(client).startswith('playing from camera frame')   # the operator's "play"
         assert start_playback(client) == 'already playing'
-        client.spin_for(2.6)   # a still head: the recording plays
+        last_x = 160.0 + STEP_PX * (FRAMES - 1)
+
+        def held_last_frame() -> bool:
+            xs = [t.bbox.center.position.x for t in got['truth'][-3:]]
+            return len(xs) == 3 and xs == pytest.approx([last_x] * 3)
+        assert client.spin_until(held_last_frame, 30)   # a still head: the recording plays to its end
         xs = [t.bbox.center.position.x for t in got['truth']]
         steps = np.round(np.diff(xs), 6)   # one frame per camera frame: STEP_PX, or 0 while held
         assert set(steps) == {0.0, STEP_PX} and np.sum(steps == STEP_PX) == FRAMES - 1
-        assert xs[-1] == pytest.approx(160.0 + STEP_PX * (FRAMES - 1))   # ... and holds its last frame
-        _command(client, publisher, got, [-1.5, 0.0, 0.0], 1.5)           # pan right, past the edge
-        pans = [j.position[0] for j in got['joints']]
         edge = -math.tan(math.radians(30.0))   # the window's centre at u = 480 of 640: -160 / f, f = 277
+        at_edge = len(got['joints'])
+
+        def pushed_at_the_edge() -> bool:   # a few frames of commands past the edge
+            pans = [j.position[0] for j in got['joints'][at_edge:]]
+            return sum(p == pytest.approx(edge, abs=1e-9) for p in pans) >= 5
+        assert _command_until(client, publisher, [-1.5, 0.0, 0.0], pushed_at_the_edge)  # pan right
+        pans = [j.position[0] for j in got['joints']]
         assert min(pans) >= edge - 1e-9 and pans[-1] == pytest.approx(edge, abs=1e-9)
         assert got['joints'][-1].velocity[0] == 0.0
     finally:

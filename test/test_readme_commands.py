@@ -151,8 +151,11 @@ def test_ros2_run_param_topic_and_service_as_the_readme_says(cli):
     assert 'Set parameter successful' in taken.stdout, taken.stderr
     echo = cli.start(readme_command('ros2 topic echo --once /tracker_node/detection').split() +
                      ['--qos-reliability', 'reliable'], 'echo')
-    time.sleep(3.0)  # the echo subscribes first; then the sequence moves on
-    go.touch()
+    subscribed = cli.until('ros2 topic info /tracker_node/detection',
+                           lambda r: 'Subscription count: 1' in r.stdout, timeout=60)
+    assert 'Subscription count: 1' in subscribed.stdout, subscribed.stdout + subscribed.stderr
+    time.sleep(1.0)  # the echo is in the graph; give its reader a moment to match the node's writer
+    go.touch()  # then the sequence moves on
     assert echo.wait(timeout=60) == 0
     detection = _echoed(echo.log_path.read_text())
     centre = detection['bbox']['center']['position']

@@ -5,7 +5,7 @@ tracker is not sure.
 """
 import asyncio
 import time
-from typing import Iterator, List, Tuple
+from typing import Callable, Iterator, List, Tuple
 
 import pytest
 from rclpy.duration import Duration
@@ -143,12 +143,28 @@ class HoldClient:
         """Publish a detection right of the centre every 50 ms."""
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            msg = Detection2D()
-            msg.header.stamp = self.client.node.get_clock().now().to_msg()
-            msg.bbox.center.position.x, msg.bbox.center.position.y = 1100.0, 360.0
-            msg.bbox.size_x = msg.bbox.size_y = 100.0
-            self.detections.publish(msg)
-            self.client.spin_for(0.05)
+            self._detect()
+
+    def detect_until(self, condition: Callable[[], bool], timeout: float = 15.0) -> bool:
+        """Publish detections as `detect_for` does until `condition()` holds; whether it did."""
+        end = time.monotonic() + timeout
+        while not condition():
+            if time.monotonic() > end:
+                return False
+            self._detect()
+        return True
+
+    def turning_right(self) -> bool:
+        """Whether the last command turns the head right, towards the detections."""
+        return bool(self.commands) and self.commands[-1].velocity[0] < -0.1
+
+    def _detect(self) -> None:
+        msg = Detection2D()
+        msg.header.stamp = self.client.node.get_clock().now().to_msg()
+        msg.bbox.center.position.x, msg.bbox.center.position.y = 1100.0, 360.0
+        msg.bbox.size_x = msg.bbox.size_y = 100.0
+        self.detections.publish(msg)
+        self.client.spin_for(0.05)
 
 
 @pytest.fixture(scope='module')
@@ -161,18 +177,15 @@ def hold_client(robust_launch: launch_helpers.LaunchFixture,
 
 def test_the_controller_holds_the_head_while_the_tracker_is_not_sure(hold_client):
     hold_client.states.publish(String(data='TRACKING'))
-    hold_client.detect_for(1.0)
+    assert hold_client.detect_until(hold_client.turning_right)  # towards the target
     commands = hold_client.commands
-    assert commands and commands[-1].velocity[0] < -0.1  # turning right, towards the target
     hold_client.states.publish(String(data='UNCERTAIN'))
-    hold_client.client.spin_for(0.3)
+    assert hold_client.client.spin_until(lambda: list(commands[-1].velocity) == [0.0, 0.0, 0.0], 15)
     held = len(commands)
-    assert list(commands[-1].velocity) == [0.0, 0.0, 0.0]
     hold_client.detect_for(1.0)  # boxes keep coming (the timeout is 5 s), but the state says hold
     assert len(commands) == held
     hold_client.states.publish(String(data='TRACKING'))
-    hold_client.detect_for(0.5)
-    assert len(commands) > held and commands[-1].velocity[0] < -0.1
+    assert hold_client.detect_until(lambda: len(commands) > held and hold_client.turning_right())
 
 
 @pytest.mark.launch(fixture=robust_launch, shutdown=True)

@@ -7,6 +7,7 @@ from typing import Iterator
 import cv2
 import numpy as np
 import pytest
+from rclpy.duration import Duration
 from sensor_msgs.msg import Image
 from std_srvs.srv import Trigger
 from vision_msgs.msg import Detection2D
@@ -143,7 +144,8 @@ def test_init_topic_with_older_stamp_initialises_on_that_frame(shared_node, proj
     init.bbox.center.position.x, init.bbox.center.position.y = x + w / 2, y + h / 2
     init.bbox.size_x, init.bbox.size_y = w, h
     node.init_pub.publish(init)
-    node.client.spin_for(1.0)
+    assert node.init_pub.wait_for_all_acked(Duration(seconds=10))
+    node.client.spin_for(1.0)  # the node's reader has it; its callback queues the target
     node.publish(encode(FRAMES[4], 'rgb8'))
     core = Tracker.from_checkpoint(str(project_checkpoint), score_threshold=0.0)
     core.init(FRAMES[1], BOXES[1])

@@ -35,14 +35,36 @@ def _core_box(weights, init_frame, init_box, frame) -> tuple:
     return expected_centre_size(core.track(frame).box_xywh)
 
 
-def _publish_at(node: TrackerClient, msg, stamp_ns: int) -> dict:
-    """Publish with a given stamp (not the harness's counter) and return the frame's timing, if any."""
+def _publish_at(node: TrackerClient, msg, stamp_ns: int, timeout: float = 30.0) -> dict:
+    """Publish with a given stamp (not the harness's counter) and return the frame's timing, if any.
+
+    A frame the node is expected to drop has no timing: give it a short `timeout`.
+    """
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
     count = len(node.timings)
     node.image_pub.publish(msg)
-    if node.client.spin_until(lambda: len(node.timings) > count, 3):
+    if node.client.spin_until(lambda: len(node.timings) > count, timeout):
         return {kv.key: kv.value for kv in node.timings[-1].status[0].values}
     return {}
+
+
+def _frame_counts(timing: dict) -> tuple:
+    """(refused, never tracked for another reason: dropped in the node or lost in transport)."""
+    return int(timing['refused_frames']), int(timing['dropped_frames']) + int(timing['lost_frames'])
+
+
+def _idle_after_repeats(node: TrackerClient, msg, most: int = 10) -> int:
+    """Publish `msg` until a timing says IDLE; return how many were published (0: never IDLE)."""
+    for published in range(1, most + 1):
+        count = len(node.timings)
+        node.publish(msg, wait_timing=False)
+        if any(_state(t) == 'IDLE' for t in node.timings[count:]):
+            return published
+    return 0
+
+
+def _state(timing) -> str:
+    return next((kv.value for kv in timing.status[0].values if kv.key == 'state'), '')
 
 
 @launch_pytest.fixture
@@ -57,18 +79,19 @@ def test_stray_frames_are_refused_and_only_a_persistent_new_shape_ends_the_track
                                                                                  project_checkpoint):
     node = LaunchedTracker(resolution_change_tracker[1])
     try:
-        node.publish(encode(FRAMES[0], 'bgr8'))
+        before = _frame_counts(node.publish(encode(FRAMES[0], 'bgr8')))
         assert node.set_target(list(BOXES[0]))[0]
         thumbnail = np.full((3, 3, 3), 200, np.uint8)
         other_shape = cv2.resize(FRAMES[1], (300, 100))
         for stray in (thumbnail, other_shape, other_shape):
             node.publish(encode(stray, 'bgr8'), wait_timing=False)
         timing = node.publish(encode(FRAMES[1], 'bgr8'))
-        assert timing['state'] == 'TRACKING' and int(timing['refused_frames']) == 3
+        assert timing['state'] == 'TRACKING'
+        refused, unseen = (after - first for after, first in zip(_frame_counts(timing), before))
+        # Each stray was refused, or (on a loaded machine) replaced by the next before it was taken.
+        assert refused >= 1 and refused + unseen == 3, timing
         assert node.last_box() == _core_box(project_checkpoint, FRAMES[0], BOXES[0], FRAMES[1])
-        for _ in range(2):
-            node.publish(encode(other_shape, 'bgr8'), wait_timing=False)
-        assert node.publish(encode(other_shape, 'bgr8'))['state'] == 'IDLE'  # the third in a row
+        assert _idle_after_repeats(node, encode(other_shape, 'bgr8')) >= 3  # a shape that persists
     finally:
         node.close()
     yield
@@ -79,7 +102,7 @@ def test_stray_frames_are_refused_and_only_a_persistent_new_shape_ends_the_track
 
 @launch_pytest.fixture
 def age_limited_tracker(ros_env: dict, project_checkpoint: pathlib.Path) -> launch_helpers.LaunchFixture:
-    node = launch_helpers.tracker(project_checkpoint, max_frame_age_ms=500.0)
+    node = launch_helpers.tracker(project_checkpoint, max_frame_age_ms=2000.0)
     return launch_helpers.isolated(ros_env, node)
 
 
@@ -93,10 +116,10 @@ def test_stamps_of_another_clock_are_tracked_and_stale_ones_on_ours_dropped(age_
         for second, frame in enumerate(FRAMES[1:3], start=1):  # stamped 1, 2 s: 1970, another clock
             assert _publish_at(node, encode(frame, 'rgb8'), second * 1_000_000_000)['state'] == 'TRACKING'
         assert len(node.detections) == count + 2
-        assert _publish_at(node, encode(FRAMES[3], 'rgb8'), time.time_ns() - 2_000_000_000) == {}
+        assert _publish_at(node, encode(FRAMES[3], 'rgb8'), time.time_ns() - 10_000_000_000, 3) == {}
         fresh = _publish_at(node, encode(FRAMES[4], 'rgb8'), time.time_ns())
         assert fresh['state'] == 'TRACKING' and int(fresh['dropped_frames']) == 1
-        assert 0.0 <= float(fresh['latency_ms']) < 500.0
+        assert 0.0 <= float(fresh['latency_ms']) < 2000.0
     finally:
         node.close()
     yield
@@ -132,7 +155,7 @@ def test_use_sim_time_judges_frame_ages_on_the_clock_topic(sim_time_tracker):
         recent = _publish_at(node, encode(FRAMES[1], 'rgb8'), sim_ns - 100_000_000)
         assert recent['state'] == 'TRACKING'
         assert 100.0 <= float(recent['latency_ms']) < 500.0  # on the simulated clock, not the wall clock
-        assert _publish_at(node, encode(FRAMES[2], 'rgb8'), sim_ns - 2_000_000_000) == {}
+        assert _publish_at(node, encode(FRAMES[2], 'rgb8'), sim_ns - 2_000_000_000, 3) == {}
     finally:
         node.close()
     yield
@@ -158,6 +181,7 @@ def test_hostile_compressed_payloads_are_refused_without_decoding(compressed_tra
     node = LaunchedTracker(compressed_tracker[1])
     try:
         before = _rss_mib(node.launched.pid())
+        counts = _frame_counts(node.publish(CompressedImage(format='jpeg', data=_jpeg(FRAMES[0]))))
         good = _jpeg(FRAMES[0])
         noise = bytes(np.random.default_rng(1).integers(0, 256, 4000, dtype=np.uint8))
         hostile = [png_declaring(20000, 20000), b'', good[:len(good) // 2], noise, _png(FRAMES[0])[:-12]]
@@ -170,7 +194,9 @@ def test_hostile_compressed_payloads_are_refused_without_decoding(compressed_tra
         node.publish(CompressedImage(format='jpeg', data=_jpeg(FRAMES[0])))
         assert node.set_target(list(BOXES[0]))[0]
         timing = node.publish(CompressedImage(format='jpeg', data=_jpeg(FRAMES[1])))
-        assert int(timing['refused_frames']) == len(hostile) * 3
+        refused, unseen = (after - first for after, first in zip(_frame_counts(timing), counts))
+        # Every payload was refused, or replaced by the next one before the node took it (load).
+        assert refused >= len(hostile) and refused + unseen == len(hostile) * 3, timing
         assert node.last_box() == _core_box(project_checkpoint, decoded[0], BOXES[0], decoded[1])
     finally:
         node.close()

@@ -66,7 +66,7 @@ def test_tracker_node_without_weights_tracks_a_real_sequence(default_model_track
     node = LaunchedTracker(default_model_tracker[1])
     timings = node.timings
     try:
-        node.publish(encode(frames[0], 'bgr8'), wait_timing=False)
+        node.publish(encode(frames[0], 'bgr8'))  # its IDLE timing: the node has a frame to pick on
         ok, reason = node.set_target([float(v) for v in truth[0]])
         assert ok, reason
         boxes = []

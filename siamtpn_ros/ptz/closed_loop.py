@@ -31,7 +31,10 @@ def _box(msg: Detection2D) -> Tuple[float, float, float, float]:
 
 @dataclass
 class Recording:
-    """What happened in a run, by topic; times in seconds (image stamps, or arrival for commands)."""
+    """What happened in a run, by topic; times in seconds: message stamps, on the wall clock.
+
+    `relays` is (truth stamp, wall time the oracle relayed it): how late the oracle served the loop.
+    """
 
     width: int
     height: int
@@ -40,6 +43,7 @@ class Recording:
     commands: List[Tuple[float, float, float, float]] = field(default_factory=list)
     joints: List[Tuple[float, ...]] = field(default_factory=list)
     timings: List[Dict[str, str]] = field(default_factory=list)
+    relays: List[Tuple[float, float]] = field(default_factory=list)
     detections_stopped_at: Optional[float] = None
 
 
@@ -64,13 +68,15 @@ class Recorder(ClientNode):
         self.recording.truth.append((seconds_of(msg.header), *_box(msg), visible))
         if self.relaying and visible:
             self.oracle.publish(msg)
+            self.recording.relays.append((seconds_of(msg.header), time.time()))
 
     def _on_detection(self, msg: Detection2D) -> None:
         score = msg.results[0].hypothesis.score if msg.results else 1.0
         self.recording.detections.append((seconds_of(msg.header), *_box(msg), score))
 
     def _on_command(self, msg: JointState) -> None:
-        self.recording.commands.append((time.time(), *[float(v) for v in msg.velocity]))
+        stamp = seconds_of(msg.header) or time.time()
+        self.recording.commands.append((stamp, *[float(v) for v in msg.velocity]))
 
     def _on_joints(self, msg: JointState) -> None:
         self.recording.joints.append((seconds_of(msg.header), *msg.position, *msg.velocity))
@@ -102,9 +108,8 @@ def run_oracle_loop(duration_s: float, sim: Dict[str, object], controller: Dict[
     recorder = Recorder(recording, relay=True)
     try:
         _wait_for_frames(recorder, processes)
-        recording.truth.clear()
-        recording.commands.clear()
-        recording.joints.clear()
+        for messages in (recording.truth, recording.commands, recording.joints, recording.relays):
+            messages.clear()
         recorder.spin_for(stop_detections_after_s if stop_detections_after_s is not None else duration_s)
         if stop_detections_after_s is not None:
             recorder.relaying = False
