@@ -151,11 +151,14 @@ def test_ros2_run_param_topic_and_service_as_the_readme_says(cli):
     assert 'Set parameter successful' in taken.stdout, taken.stderr
     echo = cli.start(readme_command('ros2 topic echo --once /tracker_node/detection').split() +
                      ['--qos-reliability', 'reliable'], 'echo')
-    subscribed = cli.until('ros2 topic info /tracker_node/detection',
-                           lambda r: 'Subscription count: 1' in r.stdout, timeout=60)
-    assert 'Subscription count: 1' in subscribed.stdout, subscribed.stdout + subscribed.stderr
-    time.sleep(1.0)  # the echo is in the graph; give its reader a moment to match the node's writer
-    go.touch()  # then the sequence moves on
+    # The camera repeats the first frame until `go`. Once the echo has its detection (and exited) or
+    # is subscribed, the sequence moves on: the echoed box is of the first frame or one just after.
+
+    def listening(result) -> bool:
+        return echo.poll() is not None or 'Subscription count: 1' in result.stdout
+    info = cli.until('ros2 topic info /tracker_node/detection', listening, timeout=60)
+    assert listening(info), info.stdout + info.stderr
+    go.touch()
     assert echo.wait(timeout=60) == 0
     detection = _echoed(echo.log_path.read_text())
     centre = detection['bbox']['center']['position']
