@@ -171,17 +171,32 @@ def test_ros2_run_param_topic_and_service_as_the_readme_says(cli):
     assert 'loading the default model' in log and 'tracking stopped' in log
 
 
+def _pick_until_tracked(cli: Cli, launch: subprocess.Popen, picks: int = 4) -> dict:
+    """Pick the simulated target by its ground truth until a detection is echoed; return it.
+
+    The box read from /groundtruth is a few seconds old when the node takes it (each ros2 command
+    starts a process); on a loaded machine the target may have moved off it, and the operator picks
+    again.
+    """
+    for _ in range(picks):
+        b = _visible_truth(cli)['bbox']
+        box = (b['center']['position']['x'] - b['size_x'] / 2, b['center']['position']['y'] - b['size_y'] / 2,
+               b['size_x'], b['size_y'])
+        taken = cli.until(_box_command(box), lambda r: 'Set parameter successful' in r.stdout, timeout=30)
+        assert 'Set parameter successful' in taken.stdout, taken.stderr
+        try:
+            return _echo_detection(cli, timeout=20)
+        except subprocess.TimeoutExpired:
+            continue
+    raise AssertionError(f'no detection after {picks} picks:\n' + launch.log_path.read_text()[-3000:])
+
+
 def test_ros2_launch_ptz_sim_tracks_and_ctrl_c_stops_every_node(cli):
     launch = cli.start(readme_command('ros2 launch siamtpn_ros ptz_sim.launch.py'), 'launch')
     expected = {'/ptz_sim_node', '/tracker_node', '/ptz_controller_node'}
     nodes = cli.until('ros2 node list', lambda r: expected <= set(r.stdout.split()), timeout=90)
     assert expected <= set(nodes.stdout.split()), nodes.stdout + launch.log_path.read_text()[-2000:]
-    b = _visible_truth(cli)['bbox']
-    box = (b['center']['position']['x'] - b['size_x'] / 2, b['center']['position']['y'] - b['size_y'] / 2,
-           b['size_x'], b['size_y'])
-    taken = cli.until(_box_command(box), lambda r: 'Set parameter successful' in r.stdout, timeout=30)
-    assert 'Set parameter successful' in taken.stdout, taken.stderr
-    detection = _echo_detection(cli)
+    detection = _pick_until_tracked(cli, launch)
     assert detection['bbox']['size_x'] > 0
     assert cli.interrupt(launch, timeout=20) == 0
     log = launch.log_path.read_text()
