@@ -10,6 +10,7 @@ import pytest
 from conftest import ROOT
 from siamtpn_core.checkpoint import DEFAULT_MODEL
 from siamtpn_ros.bags.bag_io import detection_box, read_messages, stamp_ns
+from siamtpn_ros.common.messages import timing_values
 
 MODEL = DEFAULT_MODEL
 
@@ -49,7 +50,7 @@ def test_summary_agrees_with_the_recorded_bag(demo) -> None:
         elif topic == '/tracker_node/detection':
             detections[stamp_ns(msg)] = detection_box(msg)
         else:
-            states[stamp_ns(msg)] = {kv.key: kv.value for kv in msg.status[0].values}
+            states[stamp_ns(msg)] = timing_values(msg)
     assert summary['frames'] == len(images)
     first = min(s for s, v in states.items() if v['state'] != 'IDLE')
     tracked = [s for s in images if s >= first]

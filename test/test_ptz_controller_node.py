@@ -69,8 +69,9 @@ def test_node_command_signs_follow_rep103(controller, u, v, pan_sign, tilt_sign)
     while len(active()) < 3 and time.monotonic() < deadline:
         publisher.publish(detection_at(u, v, client.node))
         client.spin_for(0.05)
-    last = active()[-1] if active() else None
-    assert last is not None, 'no command while detections arrive'
+    moving = active()
+    assert moving, 'no command while detections arrive'
+    last = moving[-1]
     pan, tilt, _ = last.velocity
     assert list(last.name) == ['pan_joint', 'tilt_joint', 'zoom_joint']
     assert (pan > 0) - (pan < 0) == pan_sign and (tilt > 0) - (tilt < 0) == tilt_sign

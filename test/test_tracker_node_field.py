@@ -17,6 +17,7 @@ import launch_pytest
 from launch_helpers import LaunchedTracker
 from ros_harness import moving_square_sequence
 from siamtpn_core import Tracker
+from siamtpn_ros.common.messages import timing_values
 from tracker_harness import encode, expected_centre_size, png_declaring, TrackerClient
 
 FRAMES, BOXES = moving_square_sequence(6)
@@ -44,7 +45,7 @@ def _publish_at(node: TrackerClient, msg, stamp_ns: int, timeout: float = 30.0) 
     count = len(node.timings)
     node.image_pub.publish(msg)
     if node.client.spin_until(lambda: len(node.timings) > count, timeout):
-        return {kv.key: kv.value for kv in node.timings[-1].status[0].values}
+        return timing_values(node.timings[-1])
     return {}
 
 
@@ -58,13 +59,9 @@ def _idle_after_repeats(node: TrackerClient, msg, most: int = 10) -> int:
     for published in range(1, most + 1):
         count = len(node.timings)
         node.publish(msg, wait_timing=False)
-        if any(_state(t) == 'IDLE' for t in node.timings[count:]):
+        if any(timing_values(t)['state'] == 'IDLE' for t in node.timings[count:]):
             return published
     return 0
-
-
-def _state(timing) -> str:
-    return next((kv.value for kv in timing.status[0].values if kv.key == 'state'), '')
 
 
 @launch_pytest.fixture

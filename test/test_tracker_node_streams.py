@@ -19,6 +19,7 @@ from siamtpn_core import Tracker
 from siamtpn_core.checkpoint import DEFAULT_MODEL
 from siamtpn_core.evaluation.metrics import iou
 from siamtpn_core.sequences import groundtruth_array, list_frames, read_groundtruth, read_rgb
+from siamtpn_ros.common.messages import timing_values
 from tracker_harness import encode, expected_centre_size
 
 FRAMES, BOXES = moving_square_sequence(8)
@@ -81,7 +82,7 @@ def test_tracker_node_without_weights_tracks_a_real_sequence(default_model_track
     output = default_model_tracker[1].assert_stopped_on_sigint()
     # the node names the installed copy of the default model
     assert 'loading the default model' in output and DEFAULT_MODEL.name in output
-    chosen = {kv.key: kv.value for kv in timings[-1].status[0].values}
+    chosen = timing_values(timings[-1])
     assert f"running {chosen['backend']} {chosen['precision']}" in output
     corners = np.array([(cx - w / 2, cy - h / 2, w, h) for cx, cy, w, h in boxes])
     overlaps = iou(corners, truth[1:])
@@ -148,7 +149,7 @@ def test_fast_stream_keeps_up_with_newest_frame(best_effort_tracker):
         assert newest, 'the newest frame was never processed'
         node.client.spin_for(0.5)
         processed = len(node.timings)
-        final = {kv.key: kv.value for kv in node.timings[-1].status[0].values}
+        final = timing_values(node.timings[-1])
         assert processed < 45, f'{processed} frames processed: no frame was skipped'
         assert int(final['dropped_frames']) > 0
     finally:

@@ -14,6 +14,7 @@ from sensor_msgs.msg import CompressedImage, Image
 from vision_msgs.msg import Detection2D
 
 from ros_harness import Client, start_node, stop_node
+from siamtpn_ros.common.messages import timing_values
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -124,8 +125,7 @@ class TrackerClient:
         (self.compressed_pub if isinstance(msg, CompressedImage) else self.image_pub).publish(msg)
         if wait_timing:
             assert self.client.spin_until(lambda: len(self.timings) > count, 30), 'no timing for frame'
-            status = self.timings[-1].status[0]
-            return {kv.key: kv.value for kv in status.values}
+            return timing_values(self.timings[-1])
         self.client.spin_for(0.2)
         return {}
 

@@ -39,3 +39,8 @@ def timing(header: Header, node_name: str, values: Dict[str, object]) -> Diagnos
     status.values = [KeyValue(key=k, value=f'{v:.3f}' if isinstance(v, float) else str(v))
                      for k, v in values.items()]
     return DiagnosticArray(header=header, status=[status])
+
+
+def timing_values(msg: DiagnosticArray) -> Dict[str, str]:
+    """Return the key/values of a timing message (as `timing` builds it) as a dict."""
+    return {kv.key: kv.value for kv in msg.status[0].values}

@@ -16,7 +16,7 @@ from sensor_msgs.msg import JointState
 from vision_msgs.msg import Detection2D
 
 from ..common.client_node import ClientNode
-from ..common.messages import seconds_of
+from ..common.messages import seconds_of, timing_values
 from ..common.launching import start_node, stop_node
 
 RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
@@ -64,11 +64,11 @@ class Recorder(ClientNode):
         n.create_subscription(DiagnosticArray, '/tracker_node/timing', self._on_timing, RELIABLE)
 
     def _on_truth(self, msg: Detection2D) -> None:
-        visible = bool(msg.results)
-        self.recording.truth.append((seconds_of(msg.header), *_box(msg), visible))
+        visible, stamp = bool(msg.results), seconds_of(msg.header)
+        self.recording.truth.append((stamp, *_box(msg), visible))
         if self.relaying and visible:
             self.oracle.publish(msg)
-            self.recording.relays.append((seconds_of(msg.header), time.time()))
+            self.recording.relays.append((stamp, time.time()))
 
     def _on_detection(self, msg: Detection2D) -> None:
         score = msg.results[0].hypothesis.score if msg.results else 1.0
@@ -82,7 +82,7 @@ class Recorder(ClientNode):
         self.recording.joints.append((seconds_of(msg.header), *msg.position, *msg.velocity))
 
     def _on_timing(self, msg: DiagnosticArray) -> None:
-        values = {kv.key: kv.value for kv in msg.status[0].values}
+        values = timing_values(msg)
         values['stamp'] = str(seconds_of(msg.header))
         self.recording.timings.append(values)
 

@@ -25,7 +25,6 @@ from siamtpn_core.errors import SiamTPNError
 from siamtpn_core.robust import RobustConfig, RobustTracker
 
 from ..common import messages
-from ..common.messages import seconds_of
 from . import tracker_parameters as params
 from .frame_buffer import FrameBuffer
 from .cdr_image import parse_compressed, parse_image, RawCompressedImage
@@ -180,12 +179,12 @@ class TrackerNode(Node):
         names = list(msg.name)
         pan, tilt = self._param('pan_joint'), self._param('tilt_joint')
         if pan in names and tilt in names and len(msg.position) == len(names):
-            self._head.push_joints(seconds_of(msg.header), msg.position[names.index(pan)],
+            self._head.push_joints(messages.seconds_of(msg.header), msg.position[names.index(pan)],
                                    msg.position[names.index(tilt)])
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
         k = msg.k
-        self._head.push_intrinsics(seconds_of(msg.header), k[0], k[4], k[2], k[5])
+        self._head.push_intrinsics(messages.seconds_of(msg.header), k[0], k[4], k[2], k[5])
 
     def _check_frame_size(self, msg) -> None:
         height, width = self._frame_hw(msg)
@@ -297,7 +296,7 @@ class TrackerNode(Node):
             self.get_logger().warning(f'target not taken: {exc}')
             return
         self._frame_size = image.shape[:2]
-        self._last_view = self._head.view_at(seconds_of(request.frame.header))
+        self._last_view = self._head.view_at(messages.seconds_of(request.frame.header))
         self._target_id = str(next(self._target_ids))
         self.get_logger().info(f'target {self._target_id} set: {request.box}')
 
@@ -330,7 +329,7 @@ class TrackerNode(Node):
 
     def _track(self, image: np.ndarray, header):
         if isinstance(self.tracker, RobustTracker):
-            stamp = seconds_of(header)
+            stamp = messages.seconds_of(header)
             if self._param('ego_motion'):
                 self._head.wait_for_joints(stamp, EGO_MOTION_WAIT_S)
             view = self._head.view_at(stamp)
