@@ -11,7 +11,7 @@ tracker_node:
     template_size: 0          # 0: the checkpoint's own (80)
     search_factor: 5.0
     template_factor: 1.5
-    hanning_factor: 0.01
+    hanning_factor: 0.01      # official mode's cosine window weight (robust mode: robust_window_influence)
     score_threshold: 0.3      # below: no detection published for that frame
     lost_after_frames: 5      # weak frames in a row before the state turns LOST
     crop: official            # or warp: one affine warp (faster; within a grey level of the official crop)
@@ -20,6 +20,8 @@ tracker_node:
     robust_motion: true       # robust: search around a constant-velocity prediction, gate peaks by it
     robust_distractors: true  # robust: choose peaks by appearance too, remember look-alikes
     robust_redetect: true     # robust: while LOST, sweep the frame tile by tile with the stored template
+    robust_window_influence: 0.3  # robust: weight of the cosine window on the score map
+    robust_size_penalty: 0.15 # robust: penalty on a change of box size or aspect ratio (0: none)
     ego_motion: true          # robust: shift the search by the head's motion (joint_states + camera_info)
     pan_joint: pan_joint      # joint names in joint_states (REP 103: pan positive left, tilt positive down)
     tilt_joint: tilt_joint

@@ -22,7 +22,7 @@ import numpy as np
 
 from siamtpn_core.cli.compare_trackers import load_sequence
 from siamtpn_core.evaluation.metrics import evaluate
-from siamtpn_core.evaluation.trackers import run_sequence, SiamTPNSequenceTracker
+from siamtpn_core.evaluation.trackers import run_sequence, SiamTPNSequenceTracker, start_box, STARTS
 from siamtpn_core.training.trainer import CHECKPOINT_PATTERN, export_model
 
 
@@ -32,8 +32,14 @@ def sequence_folders(root: str) -> List[pathlib.Path]:
     return sorted(p for p in path.iterdir() if (p / 'groundtruth.txt').is_file())
 
 
-def score(weights: str, parts: Dict[str, List[pathlib.Path]], modes: Sequence[str]) -> Dict[str, dict]:
-    """{mode: {part: {'auc', 'precision_20', 'per_sequence'}}} for one deployable checkpoint."""
+def score(weights: str, parts: Dict[str, List[pathlib.Path]], modes: Sequence[str], backend: str = 'torch',
+          starts: int = 1) -> Dict[str, dict]:
+    """{mode: {part: {'auc', 'precision_20', 'per_sequence'}}} for one deployable checkpoint.
+
+    With `starts` > 1 a sequence's AUC and precision are the means over that many first boxes (the true
+    one, then compare_trackers' shifted and scaled ones): one start's AUC swings by 0.2 or more with a
+    small change of the weights.
+    """
     out: Dict[str, dict] = {}
     for mode in modes:
         out[mode] = {}
@@ -41,10 +47,14 @@ def score(weights: str, parts: Dict[str, List[pathlib.Path]], modes: Sequence[st
             rows = {}
             for folder in folders:
                 frames, truth = load_sequence(folder)
-                tracker = SiamTPNSequenceTracker(weights, mode=mode, backend='torch', precision='fp32')
-                predicted, _ = run_sequence(tracker, frames, tuple(truth[0]), progress=False)
-                result = evaluate(predicted, truth)
-                rows[folder.name] = (result.auc, result.precision_20)
+                tracker = SiamTPNSequenceTracker(weights, mode=mode, backend=backend, precision='fp32')
+                results = []
+                for start in STARTS[:starts]:
+                    first = tuple(truth[0]) if start == STARTS[0] else start_box(truth[0], *start)
+                    predicted, _ = run_sequence(tracker, frames, first, progress=False)
+                    results.append(evaluate(predicted, truth))
+                rows[folder.name] = (float(np.mean([r.auc for r in results])),
+                                     float(np.mean([r.precision_20 for r in results])))
             out[mode][part] = {'auc': float(np.mean([r[0] for r in rows.values()])),
                                'precision_20': float(np.mean([r[1] for r in rows.values()])),
                                'per_sequence': rows}
@@ -64,6 +74,10 @@ def main(argv: Sequence[str] = None) -> int:
     parser.add_argument('--modes', default='robust', help='tracker modes, comma separated')
     parser.add_argument('--variants', default='last,ema',
                         help='weights to score: last, ema, swa2, swa3, ...')
+    parser.add_argument('--backend', default='torch', help='inference backend (fp32, one thread)')
+    parser.add_argument('--starts', type=int, default=1, choices=range(1, len(STARTS) + 1),
+                        help='first boxes per sequence (see compare_trackers --starts)')
+    parser.add_argument('--tag', default='', help="suffix of the results' keys (epoch:variant[:tag])")
     args = parser.parse_args(argv)
     parts = {pathlib.Path(s).name: sequence_folders(s) for s in args.sequences}
     modes = [m for m in args.modes.split(',') if m]
@@ -82,8 +96,9 @@ def main(argv: Sequence[str] = None) -> int:
                 except ValueError as exc:
                     print(f'epoch {epoch} {variant}: {exc}')
                     continue
-                scored = score(weights, parts, modes)
-                results[f'{epoch}:{variant}'] = scored
+                scored = score(weights, parts, modes, args.backend, args.starts)
+                scored['settings'] = {'backend': args.backend, 'starts': args.starts}
+                results[f'{epoch}:{variant}' + (f':{args.tag}' if args.tag else '')] = scored
                 line = '  '.join(mode + ' ' + ' '.join(f'{part} {v["auc"]:.3f}'
                                                        for part, v in scored[mode].items())
                                  for mode in modes)

@@ -60,9 +60,10 @@ def clips_summary(clips: str) -> Dict[str, object]:
 
 
 def means_only(scored: Dict[str, dict]) -> Dict[str, dict]:
-    """{mode: {part: {auc, precision_20}}} without the per-sequence rows."""
-    return {mode: {part: {k: v for k, v in value.items() if k != 'per_sequence'}
-                   for part, value in parts.items()} for mode, parts in scored.items()}
+    """{mode: {part: {auc, precision_20}}} without the per-sequence rows (and the scoring's settings)."""
+    return {mode: parts if mode == 'settings' else
+            {part: {k: v for k, v in value.items() if k != 'per_sequence'} for part, value in parts.items()}
+            for mode, parts in scored.items()}
 
 
 def main(argv: Sequence[str] = None) -> int:

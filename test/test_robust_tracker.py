@@ -10,6 +10,7 @@ from siamtpn_core.robust.candidates import appearance, peak_indices, similarity
 from siamtpn_core.robust.motion import BoxMotion
 from siamtpn_core.robust.quality import FrameEvidence, QualitySettings, TrackQuality
 from siamtpn_core.robust.redetection import RedetectionSchedule, tile_centres
+from siamtpn_core.robust.tracker import shape_change_penalty
 from siamtpn_core.synthetic import paste_sprite, random_sprite
 from siamtpn_core.tracker import Tracker, TrackState
 from siamtpn_ros.ptz.ptz_scene import HeadState, PtzWorld
@@ -85,6 +86,17 @@ def test_colour_signatures_tell_a_recoloured_look_alike_from_the_target() -> Non
     assert similarity(own, appearance(again, c)) > 0.8
     assert similarity(own, appearance(frame, b)) < similarity(own, appearance(again, c)) - 0.2
     assert similarity(own, appearance(frame, (390, 190, 1, 1))) == 0.0  # nothing inside: no signature
+
+
+def test_the_size_penalty_spares_an_unchanged_box_and_grows_with_the_change() -> None:
+    # ltrb per point: the same 0.2 x 0.1 box, one twice as large, one of the other aspect ratio.
+    same, double, turned = [0.1, 0.05, 0.1, 0.05], [0.2, 0.1, 0.2, 0.1], [0.05, 0.1, 0.05, 0.1]
+    penalty = shape_change_penalty(np.array([same, double, turned]), 0.2, 0.1, k=0.15)
+    assert penalty[0] == pytest.approx(1.0)
+    assert 0 < penalty[1] < 1 and 0 < penalty[2] < 1
+    assert penalty[1] == pytest.approx(math.exp(-0.15))  # size ratio 2, aspect unchanged: exp(-k (2 - 1))
+    assert penalty[2] < penalty[1]  # aspect ratio 0.25 against 1 (size equal): a larger change
+    assert shape_change_penalty(np.array([double]), 0.2, 0.1, k=0.0)[0] == 1.0
 
 
 def test_the_state_needs_several_frames_to_turn_lost_and_distrusts_jumps_and_rivals() -> None:

@@ -39,6 +39,8 @@ class RobustConfig:
     redetect: bool = True        # while LOST, sweep the frame with the stored template
     ego_motion: bool = True      # move the prior by the head's own rotation and zoom
     size_rate: float = 0.6       # weight of a confident frame's size (times its score)
+    window_influence: float = 0.3  # weight of the cosine window on the score map (official: 0.01)
+    size_penalty: float = 0.15   # penalty on a change of box size or aspect ratio (SiamRPN's penalty_k)
     candidates: int = 3          # peaks considered per frame
     gate_sides: float = 1.0      # motion gate width, in target sides
     min_similarity: float = 0.5  # appearance (Bhattacharyya) below which a box does not look right
@@ -129,14 +131,18 @@ class RobustTracker(Tracker):
     # --- one search ------------------------------------------------------------------------
     def _candidates(self, image: np.ndarray, prior: Sequence[float]) -> List[Candidate]:
         crop, (cls_logits, box_ltrb) = self._search(image, prior)
-        score = class_scores(cls_logits)
-        ranked = windowed(score, self._window, self.config.hanning_factor)
+        score = raw = class_scores(cls_logits)
+        if self.robust.size_penalty > 0:
+            scale = self.config.search_size / crop.resize_factor  # crop units to image pixels
+            score = score * shape_change_penalty(box_ltrb, self._state[2] / scale, self._state[3] / scale,
+                                                 self.robust.size_penalty)
+        ranked = windowed(score, self._window, self.robust.window_influence)
         count = self.robust.candidates if (self.robust.motion or self.robust.distractors) else 1
         height, width = image.shape[:2]
         out = []
         for index in peak_indices(ranked, self._grid, count, min_ratio=0.3):
             box = self._map_back(box_at(index, box_ltrb, self._grid), crop.resize_factor, prior)
-            out.append(Candidate(index, float(score[index]), float(ranked[index]),
+            out.append(Candidate(index, float(raw[index]), float(ranked[index]),
                                  clip_box(box, height, width, self.config.min_side)))
         return out
 
@@ -285,6 +291,26 @@ class RobustTracker(Tracker):
             self._schedule.last_box = moved
         if self._confirming is not None:
             self._confirming = transfer_box(self._confirming, before, after)
+
+
+def shape_change_penalty(box_ltrb: np.ndarray, width: float, height: float, k: float) -> np.ndarray:
+    """Per point of the map, exp(-k (r s - 1)), SiamRPN's scale penalty.
+
+    s and r are the changes (>= 1) of the padded size and of the aspect ratio of the point's box against
+    the target's `width` x `height`, in the same (crop) units. Steady sizes are what real targets do
+    between frames; a box that suddenly doubles is more often a look-alike or background.
+    """
+    w = np.maximum(box_ltrb[:, 0] + box_ltrb[:, 2], 1e-6)
+    h = np.maximum(box_ltrb[:, 1] + box_ltrb[:, 3], 1e-6)
+    s = _padded_size(w, h) / _padded_size(width, height)
+    r = (width / height) / (w / h)
+    change = np.maximum(s, 1 / s) * np.maximum(r, 1 / r)
+    return np.exp(-(change - 1.0) * k)
+
+
+def _padded_size(w, h):
+    pad = (w + h) / 2
+    return np.sqrt((w + pad) * (h + pad))
 
 
 def _distance(a: Sequence[float], b: Sequence[float]) -> float:

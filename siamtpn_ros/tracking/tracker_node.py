@@ -144,6 +144,8 @@ class TrackerNode(Node):
             settings['robust'] = RobustConfig(motion=self._param('robust_motion'),
                                               distractors=self._param('robust_distractors'),
                                               redetect=self._param('robust_redetect'),
+                                              window_influence=self._param('robust_window_influence'),
+                                              size_penalty=self._param('robust_size_penalty'),
                                               ego_motion=self._param('ego_motion'))
         kind = RobustTracker if self._param('tracker_mode') == 'robust' else Tracker
         try:

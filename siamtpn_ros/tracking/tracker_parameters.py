@@ -4,6 +4,9 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.parameter import Parameter
+from siamtpn_core.robust import RobustConfig
+
+ROBUST = RobustConfig()
 
 # name -> (default, description)
 DEFAULTS: Dict[str, Tuple[Any, str]] = {
@@ -18,7 +21,8 @@ DEFAULTS: Dict[str, Tuple[Any, str]] = {
     'template_size': (0, "template crop side in pixels; 0: the checkpoint's own (80)"),
     'search_factor': (5.0, 'search crop side / sqrt(box area)'),
     'template_factor': (1.5, 'template crop side / sqrt(box area)'),
-    'hanning_factor': (0.01, 'weight of the cosine window on the score map'),
+    'hanning_factor': (0.01, 'official mode: weight of the cosine window on the score map (robust mode: '
+                             'robust_window_influence)'),
     'score_threshold': (0.3, 'confidence below which a frame is weak (no detection published)'),
     'lost_after_frames': (5, 'weak frames in a row before the state turns LOST'),
     'crop': ('official', 'official (exact crop) or warp (one affine warp, faster, within a grey level)'),
@@ -27,6 +31,10 @@ DEFAULTS: Dict[str, Tuple[Any, str]] = {
     'robust_motion': (True, 'robust mode: search around a constant-velocity prediction, gate peaks by it'),
     'robust_distractors': (True, 'robust mode: choose peaks by appearance too, remember look-alikes'),
     'robust_redetect': (True, 'robust mode: while LOST, sweep the frame with the stored template'),
+    'robust_window_influence': (ROBUST.window_influence, 'robust mode: weight of the cosine window on the '
+                                                         'score map'),
+    'robust_size_penalty': (ROBUST.size_penalty, 'robust mode: penalty on a change of box size or aspect '
+                                                 "ratio between frames (SiamRPN's penalty_k); 0: none"),
     'ego_motion': (True, 'robust mode: move the search by the head motion seen on joint_states (with '
                          'camera_info for the focal length)'),
     'pan_joint': ('pan_joint', 'name of the pan joint in joint_states (radians, positive turns left)'),
@@ -45,6 +53,7 @@ DEFAULTS: Dict[str, Tuple[Any, str]] = {
 RESTART_ONLY = ('weights', 'backend', 'precision', 'threads', 'search_size', 'template_size', 'crop',
                 'search_factor', 'template_factor', 'hanning_factor', 'compressed', 'image_reliability',
                 'tracker_mode', 'robust_motion', 'robust_distractors', 'robust_redetect', 'ego_motion',
+                'robust_window_influence', 'robust_size_penalty',
                 'pan_joint', 'tilt_joint')
 
 _CHECKS: Dict[str, Tuple[Callable[[Any], bool], str]] = {
@@ -54,6 +63,8 @@ _CHECKS: Dict[str, Tuple[Callable[[Any], bool], str]] = {
     'search_factor': (lambda v: v > 0, 'must be > 0'),
     'template_factor': (lambda v: v > 0, 'must be > 0'),
     'hanning_factor': (lambda v: 0 <= v <= 1, 'must be in [0, 1]'),
+    'robust_window_influence': (lambda v: 0 <= v <= 1, 'must be in [0, 1]'),
+    'robust_size_penalty': (lambda v: 0 <= v <= 10, 'must be in [0, 10]'),
     'score_threshold': (lambda v: 0 <= v <= 1, 'must be in [0, 1]'),
     'lost_after_frames': (lambda v: v >= 1, 'must be >= 1'),
     'max_frame_age_ms': (lambda v: v >= 0, 'must be >= 0'),
