@@ -103,6 +103,10 @@ def test_bad_parameter_values_and_types_are_refused(shared_node):
     assert not results[0].successful
     results = client.set_parameters('tracker_node', {'weights': '/other.pth'})
     assert not results[0].successful and 'restart' in results[0].reason
+    results = client.set_parameters('tracker_node', {'robust_size_penalty': 'strong'})
+    assert not results[0].successful
+    results = client.set_parameters('tracker_node', {'robust_window_influence': 0.5})
+    assert not results[0].successful and 'restart' in results[0].reason
 
 
 def test_malformed_frames_are_survived_and_tracking_goes_on(shared_node, project_checkpoint):
