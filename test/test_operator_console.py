@@ -5,6 +5,7 @@ and the tracker must follow it; the request test sends what a broken or hostile 
 tracker must go on tracking.
 """
 import asyncio
+import contextlib
 import http.client
 import itertools
 import json
@@ -159,8 +160,12 @@ def _shows_a_tracked_box(driver) -> bool:
                                  '!!window.consoleShown.result.box')
 
 
-def _drag_on_target(driver, scene: Scene) -> Tuple[Stamp, List[float]]:
-    """Drag the true box of the frame the page shows; return the stamp and box the page sent."""
+def _drag_on_target(driver, scene: Scene) -> Tuple[Stamp, List[float], List[float]]:
+    """Drag the true box of the frame the page shows; return the stamp and box the page sent, and the drag.
+
+    The page freezes on the frame shown at the press and sends that frame's stamp: usually the frame
+    read here, one later when a frame arrives between this read and the press.
+    """
     view = driver.find_element('id', 'view')
     for _ in range(50):
         shown = (int(view.get_attribute('data-stamp-sec')), int(view.get_attribute('data-stamp-nanosec')))
@@ -172,7 +177,9 @@ def _drag_on_target(driver, scene: Scene) -> Tuple[Stamp, List[float]]:
     drag_box(driver, view, box)
     _wait_page(driver, lambda: view.get_attribute('data-sent-stamp'), 10, 'the page sent no target')
     sec, nanosec = view.get_attribute('data-sent-stamp').split('.')
-    return (int(sec), int(nanosec)), [float(v) for v in view.get_attribute('data-sent-box').split(',')]
+    sent_stamp = (int(sec), int(nanosec))
+    assert sent_stamp >= shown, (sent_stamp, shown)
+    return sent_stamp, [float(v) for v in view.get_attribute('data-sent-box').split(',')], list(box)
 
 
 @pytest.mark.launch(fixture=console_launch)
@@ -193,8 +200,9 @@ def test_a_box_dragged_on_the_page_is_tracked_and_stop_and_escape_end_it(console
 
         for ending in ('stop', 'Escape'):
             scene.wait_for_state('IDLE')
-            stamp, sent = _drag_on_target(driver, scene)
-            assert _iou(sent, scene.truth_at(stamp)) >= 0.7, (sent, scene.truth_at(stamp))
+            stamp, sent, dragged = _drag_on_target(driver, scene)
+            assert _iou(sent, dragged) >= 0.9, (sent, dragged)  # page pixels back to the frame's
+            assert _iou(sent, scene.truth_at(stamp)) >= 0.5, (sent, scene.truth_at(stamp))
             tracked = scene.tracked_on_target(stamp, int(TRACKED_WITHIN_S * RATE_HZ))
             assert scene.spin_until(lambda: 'TRACKING' in scene.states[-3:], 10), scene.states[-5:]
             _wait_page(driver, lambda: driver.find_element('id', 'state').text == 'TRACKING', 30,
@@ -213,6 +221,8 @@ def test_a_box_dragged_on_the_page_is_tracked_and_stop_and_escape_end_it(console
             assert tracked.id
         assert (tmp_path / 'operator_console.png').stat().st_size > 10_000
     finally:
+        with contextlib.suppress(OSError):  # a failure above must not leave the shared tracker tracking
+            _post(port, '/api/stop', {})
         driver.quit()
         scene.close()
 
