@@ -22,7 +22,7 @@ import numpy as np
 
 from siamtpn_core.cli.compare_trackers import load_sequence
 from siamtpn_core.evaluation.metrics import evaluate
-from siamtpn_core.evaluation.trackers import run_sequence, SiamTPNSequenceTracker, start_box, STARTS
+from siamtpn_core.evaluation.trackers import first_boxes, run_sequence, SiamTPNSequenceTracker, STARTS
 from siamtpn_core.training.trainer import CHECKPOINT_PATTERN, export_model
 
 
@@ -49,8 +49,7 @@ def score(weights: str, parts: Dict[str, List[pathlib.Path]], modes: Sequence[st
                 frames, truth = load_sequence(folder)
                 tracker = SiamTPNSequenceTracker(weights, mode=mode, backend=backend, precision='fp32')
                 results = []
-                for start in STARTS[:starts]:
-                    first = tuple(truth[0]) if start == STARTS[0] else start_box(truth[0], *start)
+                for first in first_boxes(truth[0], starts):
                     predicted, _ = run_sequence(tracker, frames, first, progress=False)
                     results.append(evaluate(predicted, truth))
                 rows[folder.name] = (float(np.mean([r.auc for r in results])),

@@ -3,6 +3,7 @@ import json
 
 from conftest import SHARED
 from siamtpn_core.cli.compare_trackers import main
+from siamtpn_core.evaluation.trackers import first_boxes, start_box, STARTS
 from siamtpn_core.synthetic import ProceduralSequence
 
 
@@ -37,3 +38,12 @@ def test_one_row_per_checkpoint_and_a_missing_one_is_named(tmp_path, project_che
     rows = {row['tracker']: row for row in summary['per_sequence']}
     assert rows['SiamTPN (first)']['auc'] != rows['SiamTPN (other)']['auc']  # two networks really ran
     assert 'absent.pt' in summary['skipped']['siamtpn:gone']
+
+
+def test_the_first_start_is_the_true_box_and_the_others_are_perturbed_around_it() -> None:
+    truth = (100.0, 50.0, 40.0, 20.0)
+    assert first_boxes(truth, 1) == [truth]
+    boxes = first_boxes(truth, len(STARTS))
+    assert boxes[0] == truth and len(boxes) == len(STARTS)
+    assert boxes[1:] == [start_box(truth, *start) for start in STARTS[1:]]
+    assert all(box != truth for box in boxes[1:])

@@ -27,8 +27,8 @@ import numpy as np
 from ..checkpoint import DEFAULT_MODEL
 from ..evaluation.metrics import evaluate, iou
 from ..evaluation.report import format_table, plot_curves, plot_iou_over_time, write_json
-from ..evaluation.trackers import (available_trackers, make_tracker, run_sequence, SequenceTracker, start_box,
-                                   STARTS)
+from ..evaluation.trackers import (available_trackers, first_boxes, make_tracker, run_sequence,
+                                   SequenceTracker, STARTS)
 from ..sequences import groundtruth_array, list_frames, read_rgb, SequenceError
 
 DEFAULT_TRACKERS = 'siamtpn,csrt,kcf,mil,nanotrack'
@@ -95,11 +95,12 @@ def compare(sequence_dirs: Sequence[pathlib.Path], factories: Dict[str, Callable
         for name in runnable:
             tracker = factories[name]()
             display[name] = tracker.name
-            predicted, times = run_sequence(tracker, frames, tuple(truth[0]), progress=True)
+            true_start, *other_starts = first_boxes(truth[0], starts)
+            predicted, times = run_sequence(tracker, frames, true_start, progress=True)
             result = evaluate(predicted, truth)
             aucs = [result.auc]
-            for start in STARTS[1:starts]:
-                boxes, more = run_sequence(tracker, frames, start_box(truth[0], *start), progress=True)
+            for start in other_starts:
+                boxes, more = run_sequence(tracker, frames, start, progress=True)
                 aucs.append(evaluate(boxes, truth).auc)
                 times += more
             results[tracker.name] = result

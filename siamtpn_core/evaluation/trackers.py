@@ -117,6 +117,11 @@ def start_box(truth: Sequence[float], shift_x: float, shift_y: float, scale: flo
     return x + w / 2 + shift_x * w - w2 / 2, y + h / 2 + shift_y * h - h2 / 2, w2, h2
 
 
+def first_boxes(truth: Sequence[float], count: int) -> List[Box]:
+    """Return the first boxes of `count` OPE starts: the true box, then the perturbed ones of STARTS."""
+    return [tuple(truth)] + [start_box(truth, *start) for start in STARTS[1:count]]
+
+
 def run_sequence(tracker: SequenceTracker, frames: Sequence[np.ndarray], first_box: Box,
                  progress: bool = False) -> Tuple[np.ndarray, List[float]]:
     """Run one pass: init on frame 0 with `first_box`, then update on every later frame.
