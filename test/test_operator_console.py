@@ -42,10 +42,11 @@ Stamp = Tuple[int, int]
 
 @launch_pytest.fixture(scope='module')
 def console_launch(ros_env: dict) -> launch_helpers.LaunchFixture:
-    # No controller: the head stays still and a slow target stays in view for minutes; no look-alikes
-    # (the tracker's own test is elsewhere: here it is the console's).
+    # No controller: the head stays still, so the target's sweep is kept inside the view (the default
+    # takes it out for half a minute at a time); no look-alikes (the tracker's own test is elsewhere:
+    # here it is the console's).
     sim = launch_helpers.LaunchedNode('ptz_sim_node', {'seed': 7, 'rate_hz': RATE_HZ, 'target_speed': 0.3,
-                                                       'distractors': 0})
+                                                       'target_sweep_deg': 12.0, 'distractors': 0})
     tracker = launch_helpers.LaunchedNode('tracker_node', {'threads': 1, 'backend': 'torch'},
                                           remaps=[('image', '/camera/image_raw'),
                                                   ('camera_info', '/camera/camera_info')])
@@ -179,6 +180,10 @@ def _drag_on_target(driver, scene: Scene) -> Tuple[Stamp, List[float], List[floa
     sec, nanosec = view.get_attribute('data-sent-stamp').split('.')
     sent_stamp = (int(sec), int(nanosec))
     assert sent_stamp >= shown, (sent_stamp, shown)
+    message = driver.find_element('id', 'message')
+    _wait_page(driver, lambda: not message.text.startswith('setting the target'), 30,
+               'the console never answered')
+    assert 'taken' in message.text, (message.text, box)  # a refusal says why
     return sent_stamp, [float(v) for v in view.get_attribute('data-sent-box').split(',')], list(box)
 
 
@@ -207,7 +212,6 @@ def test_a_box_dragged_on_the_page_is_tracked_and_stop_and_escape_end_it(console
             assert scene.spin_until(lambda: 'TRACKING' in scene.states[-3:], 10), scene.states[-5:]
             _wait_page(driver, lambda: driver.find_element('id', 'state').text == 'TRACKING', 30,
                        'the page does not show TRACKING')
-            assert 'taken' in driver.find_element('id', 'message').text
             if ending == 'stop':
                 _wait_page(driver, lambda: _shows_a_tracked_box(driver), 30, 'no tracked box drawn')
                 driver.save_screenshot(str(tmp_path / 'operator_console.png'))

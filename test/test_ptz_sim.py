@@ -48,6 +48,23 @@ def test_zoom_scales_the_target_and_the_render_is_deterministic(world) -> None:
     np.testing.assert_array_equal(again.render(_looking_at_target(again), 0.0).image, wide.image)
 
 
+def _wholly_in_view(world: PtzWorld, head: HeadState, t: float) -> bool:
+    x, y, w, h = world.render(head, t).box_xywh
+    return w > 0 and x > 0 and y > 0 and x + w < world.camera.width and y + h < world.camera.height
+
+
+def test_the_target_sweep_bounds_how_far_the_target_strays_from_a_still_head() -> None:
+    camera = CameraModel(320, 180, 60.0)
+    times = np.arange(0.0, 300.0, 1.0)
+    wide = PtzWorld(seed=7, camera=camera, target_speed=0.3, distractors=0, panorama_width=2048)
+    narrow = PtzWorld(seed=7, camera=camera, target_speed=0.3, distractors=0, panorama_width=2048,
+                      target_sweep_deg=12.0)
+    wide_head, narrow_head = _looking_at_target(wide), _looking_at_target(narrow)
+    assert not all(_wholly_in_view(wide, wide_head, t) for t in times)   # the default leaves the view
+    assert all(_wholly_in_view(narrow, narrow_head, t) for t in times)
+    np.testing.assert_array_equal(narrow.panorama, wide.panorama)
+
+
 def test_head_follows_commands_with_lag_limits_and_timeout() -> None:
     head = PtzHead(HeadLimits(max_pan_rate=1.0, max_zoom_rate=5.0, lag_s=0.1, zoom_range=(1.0, 2.0),
                               command_timeout_s=0.5))

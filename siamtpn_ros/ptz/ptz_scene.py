@@ -133,6 +133,9 @@ class SceneEvent:
 
 EVENT_KINDS = ('occlusion', 'exit', 'slew')
 EXIT_OFFSET_RAD = 1.2  # far outside a 60-degree view
+# How far the target sweeps left and right of its home direction at most: past a 60-degree view's edge,
+# so a head that does not follow loses it.
+TARGET_SWEEP_DEG = math.degrees(0.6)
 
 
 def parse_events(text: str) -> List[SceneEvent]:
@@ -177,7 +180,7 @@ class PtzWorld:
 
     def __init__(self, seed: int = 0, camera: CameraModel = CameraModel(), target_speed: float = 1.0,
                  target_size_deg: float = 5.0, distractors: int = 2, panorama_width: int = 4096,
-                 events: Sequence[SceneEvent] = ()) -> None:
+                 events: Sequence[SceneEvent] = (), target_sweep_deg: float = TARGET_SWEEP_DEG) -> None:
         rng = np.random.default_rng(seed)
         self.camera = camera
         self.events = tuple(events)
@@ -187,7 +190,8 @@ class PtzWorld:
         size = math.radians(target_size_deg)
         sprite = random_sprite(rng)
         # Amplitudes in rad; periods in s. `target_speed` scales how fast the target sweeps.
-        self.target = _WorldObject(sprite, SmoothPath(rng, 0.6, 14.0 / target_speed),
+        sweep = math.radians(target_sweep_deg)
+        self.target = _WorldObject(sprite, SmoothPath(rng, sweep, 14.0 / target_speed),
                                    SmoothPath(rng, 0.12, 10.0 / target_speed), (0.0, 0.0, size),
                                    SmoothPath(rng, 0.3, 12.0))
         self.distractors: List[_WorldObject] = []

@@ -8,6 +8,8 @@ is) once per frame. Subscribes `cmd`
 exactly 1/rate_hz per frame, so a seed gives the same world and trajectories on every run.
 `events` scripts occlusions, exits and head slews in the procedural world, e.g.
 `occlusion@8+2,exit@14+3,slew@20+0.6:1.5` (kind@start+duration[:value], seconds; see ptz_scene).
+`target_speed` and `target_sweep_deg` set how fast the target moves and how far at most it strays
+left or right of its home direction (the default takes it out of a still head's 60-degree view).
 
 With `sequence` set (a folder of frames with groundtruth.txt, or a bag with /camera/image_raw and
 optionally /groundtruth) the camera is a digital PTZ over that recording instead (see video_world):
@@ -29,13 +31,13 @@ from vision_msgs.msg import Detection2D, ObjectHypothesisWithPose
 
 from ..common.node_runner import run_node
 from .ptz_scene import (CameraModel, HeadLimits, HeadState, parse_events, PtzHead, PtzWorld,
-                        scripted_pan_rate)
+                        scripted_pan_rate, TARGET_SWEEP_DEG)
 from .video_sources import open_source
 from .video_world import END_RULES, VideoWorld
 
 DEFAULTS = {
     'seed': 0, 'rate_hz': 15.0, 'width': 640, 'height': 360, 'hfov_deg': 60.0,
-    'target_speed': 1.0, 'target_size_deg': 5.0, 'distractors': 2,
+    'target_speed': 1.0, 'target_size_deg': 5.0, 'target_sweep_deg': TARGET_SWEEP_DEG, 'distractors': 2,
     'max_pan_rate': 1.5, 'max_tilt_rate': 1.0, 'max_zoom_rate': 0.8, 'zoom_max': 4.0, 'lag_s': 0.08,
     'start_offset_deg': 0.0, 'frame_id': 'camera_optical_frame', 'reliable': True,
     'pan_joint': 'pan_joint', 'tilt_joint': 'tilt_joint', 'zoom_joint': 'zoom_joint',
@@ -53,7 +55,8 @@ def check(values: dict) -> List[str]:
         out.append('width and height must be >= 64 (width even)')
     if not 1 < values['hfov_deg'] < 170:
         out.append('hfov_deg must be in (1, 170)')
-    for name in ('target_speed', 'target_size_deg', 'max_pan_rate', 'max_tilt_rate', 'max_zoom_rate'):
+    for name in ('target_speed', 'target_size_deg', 'target_sweep_deg', 'max_pan_rate', 'max_tilt_rate',
+                 'max_zoom_rate'):
         if not values[name] > 0:
             out.append(f'{name} must be > 0')
     if values['zoom_max'] < 1 or values['lag_s'] < 0 or values['distractors'] < 0:
@@ -88,7 +91,8 @@ class PtzSimNode(Node):
                                     v['window_fraction'], v['sequence_end'])
         else:
             self.world = PtzWorld(v['seed'], self.camera, v['target_speed'], v['target_size_deg'],
-                                  v['distractors'], events=self.events)
+                                  v['distractors'], events=self.events,
+                                  target_sweep_deg=v['target_sweep_deg'])
         azimuth, elevation, _ = self.world.target_direction(0.0)
         start = HeadState(pan=azimuth + math.radians(v['start_offset_deg']), tilt=-elevation)
         limits = HeadLimits(max_pan_rate=v['max_pan_rate'], max_tilt_rate=v['max_tilt_rate'],
