@@ -180,16 +180,16 @@ def test_auto_backend_takes_the_fastest_that_runs_here(reference_model, precisio
     assert expected_precision is None or backend.precision == expected_precision
 
 
-def test_auto_backend_without_amx_and_without_openvino(reference_model, monkeypatch):
+def test_auto_backend_without_amx_openvino_or_onnxruntime(reference_model, monkeypatch):
     import siamtpn_core.kernels.amx_neck as amx_neck
     monkeypatch.setattr(amx_neck, 'amx_available', lambda: False)
     real_import = builtins.__import__
 
-    def no_openvino(name, *args, **kwargs):
-        if name == 'openvino' or name.startswith('openvino.'):
-            raise ImportError('no openvino here')
+    def no_runtimes(name, *args, **kwargs):
+        if name.split('.')[0] in ('openvino', 'onnxruntime'):
+            raise ImportError(f'no {name} here')
         return real_import(name, *args, **kwargs)
-    monkeypatch.setattr(builtins, '__import__', no_openvino)
+    monkeypatch.setattr(builtins, '__import__', no_runtimes)
     backend = create_backend('auto', reference_model, 'auto', 80, 256)
     assert (backend.name, backend.precision) == ('torch', 'fp32')
     with pytest.raises(SiamTPNError, match='no backend runs here'):

@@ -9,6 +9,7 @@ from siamtpn_core import load_model, SiamTPNError
 from siamtpn_core.backends import auto, create_backend
 from siamtpn_core.backends.export import exported_graphs
 from siamtpn_core.backends.export.calibration import CALIBRATION_DIGEST, calibration_crops
+from siamtpn_core.backends.export import quantize
 from siamtpn_core.backends.export.quantize import int8_search_graph
 from siamtpn_core.checkpoint import DEFAULT_MODEL
 from siamtpn_core.preprocessing import sample_target
@@ -117,6 +118,37 @@ def test_a_new_library_version_quantizes_again(project_checkpoint, tmp_path, mon
     assert int8_search_graph(exported, 'onnxruntime')[1] is False
 
 
+def _largest_int8_weight(path: str) -> int:
+    import onnx
+    from onnx import numpy_helper
+    weights = [numpy_helper.to_array(t) for t in onnx.load(path).graph.initializer
+               if t.data_type == onnx.TensorProto.INT8]
+    assert weights, 'no int8 weights in the graph'
+    return max(int(np.abs(w.astype(np.int32)).max()) for w in weights)
+
+
+@pytest.mark.parametrize('flags, saturates', [({'avx2', 'fma'}, True), ({'avx2', 'avx512_vnni'}, False),
+                                              ({'avx2', 'avx_vnni'}, False), ({'asimd'}, False)])
+def test_int8_products_saturate_on_x86_without_vnni(monkeypatch, flags, saturates):
+    monkeypatch.setattr(quantize, 'cpu_flags', lambda: flags)
+    assert quantize.saturating_int8() is saturates
+
+
+def test_onnxruntime_takes_7_bit_weights_where_int8_products_saturate(project_checkpoint, tmp_path,
+                                                                      monkeypatch):
+    """x86 without VNNI sums u8 x s8 pairs in int16: 8-bit weights overflow it, 7-bit ones do not."""
+    _needs('onnxruntime')
+    monkeypatch.setenv('SIAMTPN_CACHE', str(tmp_path))
+    exported = exported_graphs(load_model(str(project_checkpoint)), 80, 192)
+    largest = {}
+    for flags in ({'avx2', 'fma'}, {'avx2', 'avx512_vnni'}):   # each CPU kind quantizes its own graph
+        monkeypatch.setattr(quantize, 'cpu_flags', lambda: flags)
+        path, built = int8_search_graph(exported, 'onnxruntime')
+        assert built
+        largest[quantize.saturating_int8()] = _largest_int8_weight(path)
+    assert largest[True] <= 64 < largest[False], largest
+
+
 def test_calibration_frames_are_generated_deterministically_without_reading_a_file(monkeypatch):
     def no_file(*args, **kwargs):
         raise AssertionError(f'calibration read a file: {args[:1]}')
@@ -179,8 +211,10 @@ def test_auto_takes_the_first_entry_of_this_cpu_kinds_order(project_checkpoint):
                  if _runs(name) and (name != 'amx' or auto_amx()))
     assert engine.name == first[0]
     assert engine.precision == first[1] or first[1] == 'bf16'      # bf16 runs fp32 where the CPU lacks it
-    assert create_backend('openvino', model, 'auto', 80, 192).precision == \
-        auto.fastest_precision('openvino', kind) or not _runs('openvino')
+    if _runs('openvino'):
+        chosen = auto.fastest_precision('openvino', kind)
+        assert create_backend('openvino', model, 'auto', 80, 192).precision in (chosen, 'fp32' if chosen == 'bf16'
+                                                                                 else chosen)
 
 
 def auto_amx() -> bool:
@@ -198,6 +232,18 @@ def test_auto_picks_int8_where_the_table_says_it_is_faster(project_checkpoint, m
     assert (engine.name, engine.precision) == ('openvino', 'int8')
     assert create_backend('openvino', model, 'auto', 80, 192).precision == 'int8'
     assert create_backend('auto', model, 'fp32', 80, 192).precision == 'fp32'
+
+
+def test_the_avx2_kind_runs_fp32_and_still_honours_an_explicit_bf16(project_checkpoint, monkeypatch):
+    _needs('openvino')
+    import siamtpn_core.backends as backends
+    kind = auto.KINDS['x86-avx2']
+    assert all(precision == 'fp32' for _, precision in kind.order)   # no AVX2-only CPU has bf16
+    monkeypatch.setattr(backends, 'cpu_kind', lambda: kind)
+    model = load_model(str(project_checkpoint))
+    assert (create_backend('auto', model, 'auto', 80, 192).name, auto.fastest_precision('openvino', kind)) == \
+        ('openvino', 'fp32')
+    assert create_backend('auto', model, 'bf16', 80, 192).name == 'openvino'   # bf16 where it runs, else fp32
 
 
 def test_explicit_int8_is_honoured_where_the_table_does_not_choose_it(project_checkpoint, monkeypatch):

@@ -4,7 +4,7 @@ from typing import Dict, Tuple
 
 from ..errors import KernelUnavailableError, SiamTPNError
 from ..models.siamtpn import SiamTPN
-from .auto import cpu_kind, fastest_precision
+from .auto import cpu_kind, fastest_precision, FLOAT_ORDER
 from .base import InferenceBackend
 from .torch_backend import TorchBackend
 
@@ -66,14 +66,15 @@ def _build(name: str, model: SiamTPN, precision: str, template_size: int, search
 def _candidates(precision: str) -> Tuple[Tuple[str, str], ...]:
     """Return what 'auto' tries for `precision`: the kind's order, or its entries of that precision.
 
-    An explicit int8 that the kind's order does not list (not measured faster there) is still
-    honoured, by the backends that run it.
+    A precision that the kind's order does not list (int8 not measured faster there, bf16 on a kind
+    without it) is still honoured, by the backends that run it (bf16 runs fp32 where the CPU lacks it).
     """
     order = cpu_kind().order
     if precision == 'auto':
         return order
     listed = tuple(choice for choice in order if choice[1] == precision)
-    return listed + tuple(c for c in INT8_BACKENDS if c[1] == precision and c not in listed)
+    others = tuple(c for c in FLOAT_ORDER + INT8_BACKENDS if c[1] == precision and c not in listed)
+    return listed + others
 
 
 def _fastest_backend(model: SiamTPN, precision: str, template_size: int, search_size: int,

@@ -26,11 +26,14 @@ class CpuKind:
 
 FLOAT_ORDER: Tuple[Choice, ...] = (('amx', 'bf16'), ('openvino', 'bf16'), ('openvino', 'fp32'),
                                    ('torch', 'fp32'))
+# No AVX2-only x86 CPU has bf16 (it comes with AVX-512 or AMX), so that kind lists fp32 alone.
+AVX2_ORDER: Tuple[Choice, ...] = (('openvino', 'fp32'), ('onnxruntime', 'fp32'), ('torch', 'fp32'))
 
-# The default model at its 256 px, one core, `Tracker.track()` per frame (scripts/benchmark_backends.py,
-# 2026-12-17, on an Intel Xeon with AMX; the AVX-512 and AVX2 kinds emulated on it by capping oneDNN,
-# ONEDNN_MAX_CPU_ISA, which reaches OpenVINO's and torch's kernels). int8 was nowhere faster, so no kind
-# lists it; `precision: int8` still runs it where asked.
+# The default model at its 256 px, one core, `Tracker.track()` per frame (scripts/benchmark_backends.py).
+# x86-amx: 2026-12-17, an Intel Xeon with AMX; x86-avx512: that Xeon with oneDNN capped
+# (ONEDNN_MAX_CPU_ISA), which reaches OpenVINO's and torch's kernels; x86-avx2: 2026-12-21, an AMD EPYC
+# (AVX2, no AVX-512, no VNNI). int8 was nowhere faster, so no kind lists it; `precision: int8` still
+# runs it where asked.
 KINDS = {
     'x86-amx': CpuKind('x86-amx', FLOAT_ORDER,
                        'measured: amx bf16 219 FPS, openvino bf16 208, openvino fp32 131, openvino int8 87, '
@@ -38,9 +41,9 @@ KINDS = {
     'x86-avx512': CpuKind('x86-avx512', FLOAT_ORDER,
                           'measured with oneDNN capped at AVX512_CORE_VNNI: openvino fp32 135 FPS, int8 94; '
                           'bf16 runs where the CPU has it, else fp32'),
-    'x86-avx2': CpuKind('x86-avx2', FLOAT_ORDER,
-                        'measured with oneDNN capped at AVX2: openvino fp32 111 FPS, int8 102 (an AMD EPYC, '
-                        'AVX2: openvino fp32 104, before int8)'),
+    'x86-avx2': CpuKind('x86-avx2', AVX2_ORDER,
+                        'measured on an AMD EPYC (AVX2, no VNNI): openvino fp32 115 FPS, int8 104, '
+                        'onnxruntime fp32 111, int8 79, torch 49: int8 slower than fp32, no bf16'),
     'other': CpuKind('other', FLOAT_ORDER, 'not measured: the float order (int8 is chosen only where it was '
                                            'measured faster with the accuracy kept)'),
 }

@@ -13,7 +13,8 @@ and its fp32 feature keeps the correlation's kernel exact. The calibration feeds
 its own track's template feature, computed by the runtime's fp32 template graph.
 
 Entries are cached under `$SIAMTPN_CACHE`, keyed by the model's digest, the crop sizes, the library's
-version (onnxruntime; openvino and nncf), the calibration source's digest and the settings below: a node
+version (onnxruntime; openvino and nncf), the calibration source's digest and the settings below (for
+ONNX Runtime also whether this CPU saturates, which takes 7-bit weights): a node
 start with a cache hit loads the int8 graph as fast as the fp32 one; a miss quantizes (seconds).
 """
 import importlib.metadata
@@ -25,12 +26,16 @@ import numpy as np
 
 from ...cache import cache_root
 from ...errors import SiamTPNError
+from ...kernels.build import cpu_flags
 from .cache import cached_files
 from .calibration import CALIBRATION_DIGEST, calibration_crops
 from .to_onnx import ExportedGraphs
 
 QUANT_FORMAT = 2  # 2: ONNX Runtime's graph pre-processed
 QUANTIZED_OPS = ('Conv',)  # ONNX operator types
+# x86 int8 instructions without VNNI (VPMADDUBSW) add pairs of u8 x s8 products into int16, which
+# saturates with 8-bit weights: there ONNX Runtime's graph takes 7-bit weights (`reduce_range`).
+VNNI_FLAGS = ('avx512_vnni', 'avx_vnni', 'amx_int8')
 Inputs = List[Dict[str, np.ndarray]]
 
 
@@ -52,7 +57,13 @@ def _onnxruntime_features(template_path: str) -> Callable[[List[np.ndarray]], Li
     return lambda crops: [session.run(None, {'crop': crop[None]})[0] for crop in crops]
 
 
-def _quantize_onnxruntime(exported: ExportedGraphs, folder: pathlib.Path) -> None:
+def saturating_int8() -> bool:
+    """Whether this CPU's int8 products saturate: x86 without VNNI (ARM and others: no)."""
+    flags = cpu_flags()
+    return 'avx2' in flags and not any(flag in flags for flag in VNNI_FLAGS)
+
+
+def _quantize_onnxruntime(exported: ExportedGraphs, folder: pathlib.Path, reduce_range: bool) -> None:
     from onnxruntime.quantization import (CalibrationDataReader, CalibrationMethod, QuantFormat, QuantType,
                                           quantize_static)
     from onnxruntime.quantization.shape_inference import quant_pre_process
@@ -71,7 +82,7 @@ def _quantize_onnxruntime(exported: ExportedGraphs, folder: pathlib.Path) -> Non
     quantize_static(str(prepared), str(folder / 'search.onnx'), Reader(inputs),
                     quant_format=QuantFormat.QDQ, op_types_to_quantize=list(QUANTIZED_OPS), per_channel=True,
                     activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
-                    calibrate_method=CalibrationMethod.MinMax)
+                    reduce_range=reduce_range, calibrate_method=CalibrationMethod.MinMax)
     prepared.unlink()
 
 
@@ -129,10 +140,12 @@ def int8_search_graph(exported: ExportedGraphs, runtime: str) -> Tuple[str, bool
     Returns (path, whether this call quantized it).
     """
     names, quantizer = _RUNTIMES[runtime]
+    # OpenVINO's plugin deals with saturation itself (NNCF's overflow fix); ONNX Runtime runs what it gets.
+    settings = {'reduce_range': saturating_int8()} if runtime == 'onnxruntime' else {}
     key = {'format': QUANT_FORMAT, 'model': exported.model_digest, 'template_size': exported.template_size,
            'search_size': exported.search_size, 'runtime': runtime, 'libraries': _library_versions(runtime),
-           'calibration': CALIBRATION_DIGEST, 'quantized_ops': list(QUANTIZED_OPS)}
+           'calibration': CALIBRATION_DIGEST, 'quantized_ops': list(QUANTIZED_OPS), 'settings': settings}
     folder = cache_root() / (f'{exported.model_digest[:16]}-t{exported.template_size}-s{exported.search_size}'
                              f'-int8-{runtime}')
-    files, built = cached_files(folder, key, names, lambda staging: quantizer(exported, staging))
+    files, built = cached_files(folder, key, names, lambda staging: quantizer(exported, staging, **settings))
     return files[names[0]], built
