@@ -213,8 +213,8 @@ def test_auto_takes_the_first_entry_of_this_cpu_kinds_order(project_checkpoint):
     assert engine.precision == first[1] or first[1] == 'bf16'      # bf16 runs fp32 where the CPU lacks it
     if _runs('openvino'):
         chosen = auto.fastest_precision('openvino', kind)
-        assert create_backend('openvino', model, 'auto', 80, 192).precision in (chosen, 'fp32' if chosen == 'bf16'
-                                                                                 else chosen)
+        runs = create_backend('openvino', model, 'auto', 80, 192).precision
+        assert runs == chosen or (chosen, runs) == ('bf16', 'fp32')    # bf16 runs fp32 where the CPU lacks it
 
 
 def auto_amx() -> bool:
@@ -241,9 +241,9 @@ def test_the_avx2_kind_runs_fp32_and_still_honours_an_explicit_bf16(project_chec
     assert all(precision == 'fp32' for _, precision in kind.order)   # no AVX2-only CPU has bf16
     monkeypatch.setattr(backends, 'cpu_kind', lambda: kind)
     model = load_model(str(project_checkpoint))
-    assert (create_backend('auto', model, 'auto', 80, 192).name, auto.fastest_precision('openvino', kind)) == \
-        ('openvino', 'fp32')
-    assert create_backend('auto', model, 'bf16', 80, 192).name == 'openvino'   # bf16 where it runs, else fp32
+    assert create_backend('auto', model, 'auto', 80, 192).name == 'openvino'
+    assert auto.fastest_precision('openvino', kind) == 'fp32'
+    assert create_backend('auto', model, 'bf16', 80, 192).name == 'openvino'  # bf16 where it runs, else fp32
 
 
 def test_explicit_int8_is_honoured_where_the_table_does_not_choose_it(project_checkpoint, monkeypatch):
