@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from siamtpn_core.checkpoint import DEFAULT_MODEL
 from siamtpn_core.evaluation.metrics import evaluate
-from siamtpn_core.evaluation.trackers import start_box, STARTS
+from siamtpn_core.evaluation.trackers import first_boxes, STARTS
 from siamtpn_core.robust import RobustTracker
 from siamtpn_core.sequences import list_frames, read_groundtruth, read_rgb
 from siamtpn_core.tracker import Tracker, TrackState
@@ -60,8 +60,8 @@ def real_sequences(modes: Dict[str, Tracker]) -> Dict[str, Dict[str, dict]]:
         truth = np.asarray(read_groundtruth(str(folder / 'groundtruth.txt')), dtype=np.float64)
         for mode, tracker in modes.items():
             aucs, states, boxes_first, seconds = [], [], None, 0.0
-            for start in STARTS:
-                tracker.init(frames[0], start_box(truth[0], *start))
+            for first in first_boxes(truth[0], len(STARTS)):
+                tracker.init(frames[0], first)
                 began = time.perf_counter()
                 results = [tracker.track(frame) for frame in frames[1:]]
                 seconds += time.perf_counter() - began
