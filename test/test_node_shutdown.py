@@ -140,7 +140,8 @@ def test_the_other_nodes_exit_promptly_with_code_zero(ros_env, record_property, 
 
 
 def test_a_teardown_that_hangs_holding_the_gil_still_ends_the_process_with_its_stack(ros_env):
-    """The runner's last resort: faulthandler's C watchdog prints every thread's stack and exits 1."""
+    """The runner's last resort, outside Python: faulthandler prints every thread's stack, a POSIX timer's
+    thread ends the process with code 0 (as a node stopped on request does, whatever held it up)."""
     helper = os.path.join(os.path.dirname(__file__), 'helpers', 'stuck_teardown_node.py')
     process = subprocess.Popen([sys.executable, helper], env=ros_env, stdout=subprocess.PIPE,
                                stderr=subprocess.STDOUT, text=True)
@@ -154,6 +155,6 @@ def test_a_teardown_that_hangs_holding_the_gil_still_ends_the_process_with_its_s
         if process.poll() is None:
             process.kill()
     output = process.stdout.read()
-    assert code == 1, output
+    assert code == 0, output
     assert WATCHDOG_S - 0.5 < elapsed < WATCHDOG_S + 3.0, elapsed
     assert 'in destroy_node' in output and 'stuck_teardown_node.py' in output, output
