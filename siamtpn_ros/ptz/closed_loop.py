@@ -87,6 +87,29 @@ class Recorder(ClientNode):
         self.recording.timings.append(values)
 
 
+LOOP_NODES = ('ptz_sim_node', 'ptz_controller_node')
+
+
+def wait_until_alone(names=LOOP_NODES, discovery_s: float = 1.0, timeout_s: float = 20.0) -> None:
+    """Wait until no node of these names runs on this ROS domain; raise a RuntimeError naming it if one stays.
+
+    A simulator or controller left running (another run, a node still shutting down) would answer
+    `/ptz_sim_node/play`, publish its own `/groundtruth` into the recording and steer the head.
+    """
+    probe = ClientNode('closed_loop_probe')
+    try:
+        probe.spin_for(discovery_s)  # let discovery report what runs already
+
+        def running() -> List[str]:
+            return [name for name in names if name in probe.node.get_node_names()]
+        if not probe.spin_until(lambda: not running(), timeout_s):
+            domain = os.environ.get('ROS_DOMAIN_ID', '0')
+            raise RuntimeError(f'{", ".join(running())} already running on ROS_DOMAIN_ID {domain}: '
+                               'stop it or run the loop on another domain')
+    finally:
+        probe.close()
+
+
 def run_oracle_loop(duration_s: float, sim: Dict[str, object], controller: Dict[str, object],
                     env: Dict[str, str], log_dir: str, stop_detections_after_s: Optional[float] = None,
                     linger_s: float = 0.0) -> Recording:
@@ -98,6 +121,7 @@ def run_oracle_loop(duration_s: float, sim: Dict[str, object], controller: Dict[
     width, height = int(sim.get('width', 640)), int(sim.get('height', 360))
     recording = Recording(width, height)
     os.makedirs(log_dir, exist_ok=True)
+    wait_until_alone()
     processes = [
         start_node('ptz_sim_node', sim, remaps=['cmd:=/ptz_controller_node/cmd'], env=env,
                    log_path=os.path.join(log_dir, 'ptz_sim_node.log')),

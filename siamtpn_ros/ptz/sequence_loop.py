@@ -20,7 +20,8 @@ from tqdm import tqdm
 
 from ..common.client_node import ClientNode
 from ..common.launching import start_node, stop_node
-from .closed_loop import centring_errors, ORACLE_TOPIC, Recorder, Recording, TRACKER_TOPIC
+from .closed_loop import (centring_errors, ORACLE_TOPIC, Recorder, Recording, TRACKER_TOPIC,
+                          wait_until_alone)
 from .ptz_scene import HeadState
 from .video_world import WindowGeometry
 
@@ -41,6 +42,7 @@ def run_sequence_loop(sim: Dict[str, object], frames: int, env: Dict[str, str], 
         raise ValueError(f'detector must be one of {", ".join(DETECTORS)}')
     recording = Recording(int(sim.get('width', 640)), int(sim.get('height', 360)))
     os.makedirs(log_dir, exist_ok=True)
+    wait_until_alone()
     processes = _start_nodes(sim, detector, controller or {}, tracker or {}, env, log_dir)
     recorder = Recorder(recording, relay=detector == 'oracle')
     try:
