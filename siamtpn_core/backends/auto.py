@@ -42,8 +42,8 @@ KINDS = {
                           'measured with oneDNN capped at AVX512_CORE_VNNI: openvino fp32 135 FPS, int8 94; '
                           'bf16 runs where the CPU has it, else fp32'),
     'x86-avx2': CpuKind('x86-avx2', AVX2_ORDER,
-                        'measured on an AMD EPYC (AVX2, no VNNI): openvino fp32 115 FPS, int8 104, '
-                        'onnxruntime fp32 111, int8 79, torch 49: int8 slower than fp32, no bf16'),
+                        'measured on an AMD EPYC (AVX2, no VNNI): openvino fp32 119 FPS, int8 108, '
+                        'onnxruntime fp32 110, int8 81, torch 49.5: int8 slower than fp32, no bf16'),
     'other': CpuKind('other', FLOAT_ORDER, 'not measured: the float order (int8 is chosen only where it was '
                                            'measured faster with the accuracy kept)'),
 }
