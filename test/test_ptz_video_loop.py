@@ -4,13 +4,12 @@ The loop runs through `run_sequence_loop`, the runner that `scripts/ptz_closed_l
 its nodes itself), so that is what is tested; ptz_sim_node alone on a recording: test_ptz_sim_node.py.
 """
 import math
-import time
 
 import numpy as np
 import pytest
 
 from conftest import require, SEQUENCES
-from siamtpn_ros.common.launching import start_node, stop_node
+from ros_harness import Client, start_node, stop_node
 from siamtpn_ros.ptz.closed_loop import centring_errors, Recording, served_in_time, wait_until_alone
 from siamtpn_ros.ptz.ptz_scene import CameraModel
 from siamtpn_ros.ptz.sequence_loop import run_sequence_loop, sequence_metrics, sim_parameters
@@ -22,17 +21,17 @@ FPS = 10.0
 
 def test_a_loop_does_not_start_beside_a_simulator_already_running_on_its_domain(ros_env, tmp_path) -> None:
     """A leftover ptz_sim_node would answer play and mix its ground truth into the recording."""
-    log = tmp_path / 'sim.log'
-    leftover = start_node('ptz_sim_node', {'rate_hz': 2.0}, env=ros_env, log_path=str(log))
+    leftover = start_node('ptz_sim_node', ros_env, {'rate_hz': 2.0}, log_path=str(tmp_path / 'sim.log'))
+    client = Client('leftover_watch')
     try:
-        deadline = time.monotonic() + 60
-        while 'simulating' not in log.read_text():
-            assert time.monotonic() < deadline and leftover.poll() is None, log.read_text()
-            time.sleep(0.2)
+        assert client.spin_until(lambda: client.node.count_publishers('/groundtruth') > 0, 60), \
+            open(leftover.log_path).read()
         with pytest.raises(RuntimeError, match='ptz_sim_node already running on ROS_DOMAIN_ID'):
             wait_until_alone(timeout_s=2.0)
     finally:
-        assert stop_node(leftover) == 0
+        client.close()
+        stop_node(leftover)
+    assert leftover.returncode == 0
     wait_until_alone(timeout_s=30.0)   # gone: the next loop may start
 
 

@@ -103,8 +103,8 @@ def wait_until_alone(names=LOOP_NODES, discovery_s: float = 1.0, timeout_s: floa
         def running() -> List[str]:
             return [name for name in names if name in probe.node.get_node_names()]
         if not probe.spin_until(lambda: not running(), timeout_s):
-            domain = os.environ.get('ROS_DOMAIN_ID', '0')
-            raise RuntimeError(f'{", ".join(running())} already running on ROS_DOMAIN_ID {domain}: '
+            raise RuntimeError(f'{", ".join(running())} already running on ROS_DOMAIN_ID '
+                               f'{probe.context.get_domain_id()}: '
                                'stop it or run the loop on another domain')
     finally:
         probe.close()
