@@ -90,7 +90,12 @@ class Recorder(ClientNode):
 LOOP_NODES = ('ptz_sim_node', 'ptz_controller_node')
 
 
-def wait_until_alone(names=LOOP_NODES, discovery_s: float = 1.0, timeout_s: float = 20.0) -> None:
+# Longer than Fast DDS's participant announcement period (3 s): a node whose first announcements the
+# probe missed on a loaded machine is announced again within it (1 s missed one in CI with a CPU hog).
+DISCOVERY_S = 3.5
+
+
+def wait_until_alone(names=LOOP_NODES, discovery_s: float = DISCOVERY_S, timeout_s: float = 20.0) -> None:
     """Wait until no node of these names runs on this ROS domain; raise a RuntimeError naming it if one stays.
 
     A simulator or controller left running (another run, a node still shutting down) would answer
