@@ -10,9 +10,11 @@ from typing import List, Optional, Sequence, Tuple
 
 from ..errors import CheckpointError
 from ..models.config import PRESETS
+from ..training.losses import LossWeights
 from ..training.pairs import PairProcessor, PairSettings
 from ..training.sampling import PairDataset
 from ..training.datasets import DatasetEntryError, PairSource, open_source
+from ..training.teacher import TeacherError
 from ..training.trainer import (CHECKPOINT_PATTERN, export_model, latest_checkpoint, Trainer,
                                 TrainSettings)
 
@@ -83,6 +85,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--negative-probability', type=float, default=0.0,
                    help='chance that a stills pair is a negative: the search crop shows another object of '
                         'the same class, scored as background (the distractor-aware recipe)')
+    p.add_argument('--teacher', default='',
+                   help='distil from NanoTrack v2: the folder of its two ONNX files (for instance '
+                        '../shared/peers/nanotrack_v2); the classifier also learns its score maps')
+    p.add_argument('--distill-weight', type=float, default=5.0,
+                   help="weight of the teacher's term (with --teacher; the class term's is 5)")
     p.add_argument('--export-averaged', action='store_true',
                    help='export the moving average of the weights (needs --ema-decay)')
     p.add_argument('--export-swa', type=int, default=1, metavar='K',
@@ -114,7 +121,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         workers=args.workers, threads=args.threads, log_every=args.log_every, max_minutes=args.max_minutes,
         backbone_weights=args.backbone_weights, init_weights=args.init_weights,
         backbone_frozen_epochs=args.backbone_frozen_epochs,
-        backbone_trained_stages=args.backbone_trained_stages, ema_decay=args.ema_decay)
+        backbone_trained_stages=args.backbone_trained_stages, ema_decay=args.ema_decay,
+        teacher_dir=args.teacher,
+        loss_weights=LossWeights(distill=args.distill_weight if args.teacher else 0.0))
     if not 0 <= args.backbone_trained_stages <= 3:
         print('train: --backbone-trained-stages must be 0 to 3', file=sys.stderr)
         return 2
@@ -128,7 +137,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     os.makedirs(args.output, exist_ok=True)
     try:
         trainer = Trainer(model, settings, sources, ratios, pair_settings)
-    except CheckpointError as exc:
+    except (CheckpointError, TeacherError) as exc:
         print(f'train: {exc}', file=sys.stderr)
         return 2
     resume = latest_checkpoint(args.output) if args.resume == 'auto' else args.resume

@@ -1,4 +1,4 @@
-"""The SiamTPN training objective: weighted cross-entropy, GIoU and L1."""
+"""The SiamTPN training objective: weighted cross-entropy, GIoU and L1 (and, with a teacher, distillation)."""
 from dataclasses import dataclass
 from typing import Dict
 
@@ -8,11 +8,12 @@ import torch.nn.functional as F
 
 @dataclass(frozen=True)
 class LossWeights:
-    """Official weights of the three terms."""
+    """Official weights of the three terms; `distill` weighs the teacher's term (0: none, official)."""
 
     cls: float = 5.0
     giou: float = 2.0
     l1: float = 2.0
+    distill: float = 0.0
 
 
 def grid_points(grid: int, device: torch.device = torch.device('cpu')) -> torch.Tensor:
@@ -39,6 +40,19 @@ def generalized_iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return iou - (hull - union) / hull.clamp(min=1e-7)
 
 
+def distillation_loss(cls_logits: torch.Tensor, teacher: torch.Tensor,
+                      distilled: torch.Tensor) -> torch.Tensor:
+    """Cross-entropy of the student's classes against the teacher's soft foreground (N, G²).
+
+    Averaged over the grid points of the samples marked `distilled`; zero (with a graph) when none is.
+    """
+    if not distilled.any():
+        return cls_logits.sum() * 0.0
+    log_p = F.log_softmax(cls_logits[distilled], dim=-1)
+    soft = teacher[distilled]
+    return -(soft * log_p[..., 1] + (1.0 - soft) * log_p[..., 0]).mean()
+
+
 def siamtpn_loss(cls_logits: torch.Tensor, box_ltrb: torch.Tensor, batch: Dict[str, torch.Tensor],
                  weights: LossWeights = LossWeights()) -> Dict[str, torch.Tensor]:
     """Loss terms for network outputs (N, G², 2) and (N, G², 4) against the batch's labels.
@@ -59,4 +73,9 @@ def siamtpn_loss(cls_logits: torch.Tensor, box_ltrb: torch.Tensor, batch: Dict[s
     else:
         giou = l1 = box_ltrb.sum() * 0.0
     total = weights.cls * ce + weights.giou * giou + weights.l1 * l1
-    return {'loss': total, 'cls': ce.detach(), 'giou': giou.detach(), 'l1': l1.detach()}
+    terms = {'cls': ce.detach(), 'giou': giou.detach(), 'l1': l1.detach()}
+    if weights.distill and 'teacher' in batch:
+        distill = distillation_loss(cls_logits, batch['teacher'], batch['distilled'])
+        total = total + weights.distill * distill
+        terms['distill'] = distill.detach()
+    return {'loss': total, **terms}

@@ -10,6 +10,7 @@ import torch
 from ..backends.base import IMAGENET_MEAN, IMAGENET_STD
 from ..preprocessing import crop_square, sample_target
 from .datasets import FramePair
+from .teacher import NanoTrackTeacher
 
 
 @dataclass(frozen=True)
@@ -126,11 +127,17 @@ def grid_labels(box_xyxy: np.ndarray, grid: int, positive_centerness: float
 
 
 class PairProcessor:
-    """Makes one training sample from a frame pair, or None when the draw must be rejected."""
+    """Makes one training sample from a frame pair, or None when the draw must be rejected.
 
-    def __init__(self, settings: PairSettings, grid: int) -> None:
+    With a `teacher`, each sample also carries the teacher's foreground probabilities on the grid
+    ('teacher') and whether to learn from them ('distilled': a positive pair whose teacher peak lies
+    inside the target box; where the teacher itself is wrong it teaches nothing).
+    """
+
+    def __init__(self, settings: PairSettings, grid: int, teacher: Optional[NanoTrackTeacher] = None) -> None:
         self.settings = settings
         self.grid = grid
+        self.teacher = teacher
 
     def __call__(self, pair: FramePair, rng: np.random.Generator) -> Optional[Dict[str, torch.Tensor]]:
         s = self.settings
@@ -147,18 +154,32 @@ class PairProcessor:
         if template is None or search is None:
             return None
         (t_crop, _), (s_crop, s_box) = template, search
+        teacher_crop = self.teacher.template_crop(pair.template_image, template_at) if self.teacher else None
         if pair.still:
             t_crop = shift_colour(t_crop, rng, s.still_color_jitter)
-        t_crop, s_crop, s_box = self._augment(t_crop, s_crop, s_box, rng)
+        t_crop, s_crop, s_box, teacher_crop = self._augment(t_crop, s_crop, s_box, rng, teacher_crop)
         if pair.negative:
-            return self._sample(t_crop, s_crop, np.zeros(4), np.zeros(self.grid ** 2, dtype=bool),
-                                np.zeros(self.grid ** 2, dtype=bool))
+            empty = np.zeros(self.grid ** 2, dtype=bool)
+            return self._with_teacher(self._sample(t_crop, s_crop, np.zeros(4), empty, empty),
+                                      teacher_crop, s_crop)
         box_xyxy = np.clip(np.array([s_box[0], s_box[1], s_box[0] + s_box[2], s_box[1] + s_box[3]])
                            / s.search_size, 0.0, 1.0)
         if box_xyxy[2] - box_xyxy[0] <= 0 or box_xyxy[3] - box_xyxy[1] <= 0:
             return None
         positive, inside = grid_labels(box_xyxy, self.grid, s.positive_centerness)
-        return self._sample(t_crop, s_crop, box_xyxy, positive, inside)
+        return self._with_teacher(self._sample(t_crop, s_crop, box_xyxy, positive, inside),
+                                  teacher_crop, s_crop)
+
+    def _with_teacher(self, sample: Dict[str, torch.Tensor], teacher_crop: Optional[np.ndarray],
+                      search: np.ndarray) -> Dict[str, torch.Tensor]:
+        """Add the teacher's map on the grid and whether it is learnt from (negatives never are)."""
+        if self.teacher is None:
+            return sample
+        foreground = self.teacher.foreground(teacher_crop, search, self.grid)
+        trusted = bool(sample['inside'][int(foreground.argmax())])
+        sample['teacher'] = torch.from_numpy(foreground)
+        sample['distilled'] = torch.tensor(trusted)
+        return sample
 
     @staticmethod
     def _sample(template: np.ndarray, search: np.ndarray, box_xyxy: np.ndarray, positive: np.ndarray,
@@ -168,21 +189,22 @@ class PairProcessor:
                 'box': torch.tensor(box_xyxy, dtype=torch.float32),
                 'positive': torch.from_numpy(positive), 'inside': torch.from_numpy(inside)}
 
-    def _augment(self, template: np.ndarray, search: np.ndarray, box: np.ndarray,
-                 rng: np.random.Generator) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _augment(self, template: np.ndarray, search: np.ndarray, box: np.ndarray, rng: np.random.Generator,
+                 teacher_template: Optional[np.ndarray] = None
+                 ) -> Tuple[np.ndarray, np.ndarray, np.ndarray, Optional[np.ndarray]]:
+        """Grey, flip, blur and brightness for the pair; the teacher's template shares all but the blur."""
         s = self.settings
+        crops = [template, search] + ([teacher_template] if teacher_template is not None else [])
         if rng.random() < s.gray_probability:
-            template, search = (cv2.cvtColor(cv2.cvtColor(c, cv2.COLOR_RGB2GRAY), cv2.COLOR_GRAY2RGB)
-                                for c in (template, search))
+            crops = [cv2.cvtColor(cv2.cvtColor(c, cv2.COLOR_RGB2GRAY), cv2.COLOR_GRAY2RGB) for c in crops]
         if rng.random() < s.flip_probability:
-            template, search = np.ascontiguousarray(template[:, ::-1]), np.ascontiguousarray(search[:, ::-1])
+            crops = [np.ascontiguousarray(c[:, ::-1]) for c in crops]
             box = np.array([s.search_size - box[0] - box[2], box[1], box[2], box[3]])
         if s.blur_probability:
-            template, search = (degrade(c, rng) if rng.random() < s.blur_probability else c
-                                for c in (template, search))
+            crops[:2] = [degrade(c, rng) if rng.random() < s.blur_probability else c for c in crops[:2]]
         gain = rng.uniform(1.0 - s.brightness_jitter, 1.0 + s.brightness_jitter)
-        template, search = (cv2.convertScaleAbs(c, alpha=gain) for c in (template, search))
-        return template, search, box
+        crops = [cv2.convertScaleAbs(c, alpha=gain) for c in crops]
+        return crops[0], crops[1], box, (crops[2] if teacher_template is not None else None)
 
 
 def collate(samples: Sequence[Dict[str, torch.Tensor]]) -> Dict[str, torch.Tensor]:

@@ -24,9 +24,11 @@ from .datasets import PairSource
 from .losses import LossWeights, siamtpn_loss
 from .pairs import PairProcessor, PairSettings, collate
 from .sampling import PairDataset
+from .teacher import NanoTrackTeacher
 
 CHECKPOINT_PATTERN = 'SiamTPN_ep{epoch:04d}.pth.tar'
-LOG_FIELDS = ('epoch', 'step', 'pairs', 'loss', 'cls', 'giou', 'l1', 'lr', 'pairs_per_s', 'elapsed_s')
+LOG_FIELDS = ('epoch', 'step', 'pairs', 'loss', 'cls', 'giou', 'l1', 'distill', 'lr', 'pairs_per_s',
+              'elapsed_s')
 
 
 @dataclass
@@ -58,6 +60,8 @@ class TrainSettings:
     backbone_trained_stages: int = 3
     # An exponential moving average of the weights (0: none), kept beside them in every checkpoint.
     ema_decay: float = 0.0
+    # Distillation: a NanoTrack v2 folder whose score maps the classifier also learns (loss_weights.distill).
+    teacher_dir: str = ''
     loss_weights: LossWeights = field(default_factory=LossWeights)
 
 
@@ -133,7 +137,9 @@ class Trainer:
         pair_settings = pair_settings or PairSettings(template_size=model_config.template_size,
                                                       search_size=model_config.search_size)
         self.pair_settings = pair_settings
-        processor = PairProcessor(pair_settings, model_config.feature_size(pair_settings.search_size))
+        teacher = NanoTrackTeacher(settings.teacher_dir) if settings.teacher_dir else None
+        grid = model_config.feature_size(pair_settings.search_size)
+        processor = PairProcessor(pair_settings, grid, teacher)
         self.dataset = PairDataset(sources, ratios, processor, settings.pairs_per_epoch, settings.seed)
         self.epoch = 0
         self.history: List[Dict[str, float]] = []
@@ -269,6 +275,7 @@ class Trainer:
                     'siamtpn_config': asdict(self.model_config), 'history': self.history,
                     'train_settings': {k: v for k, v in asdict(self.settings).items()
                                        if k != 'loss_weights'},
+                    'loss_weights': asdict(self.settings.loss_weights),
                     'pair_settings': asdict(self.pair_settings),
                     **({'net_ema': self.ema.module.state_dict(), 'ema_updates': int(self.ema.n_averaged)}
                        if self.ema is not None else {})},
@@ -306,7 +313,7 @@ class Trainer:
         with open(os.path.join(out, 'train_log.csv'), 'w', newline='') as handle:
             writer = csv.DictWriter(handle, fieldnames=LOG_FIELDS)
             writer.writeheader()
-            writer.writerows({k: row[k] for k in LOG_FIELDS} for row in self.history)
+            writer.writerows({k: row.get(k, '') for k in LOG_FIELDS} for row in self.history)
         epochs = sorted({int(r['epoch']) for r in self.history})
         summary = {'epochs_done': self.epoch, 'model': asdict(self.model_config),
                    'per_epoch_loss': {e: sum(r['loss'] for r in self.history if r['epoch'] == e)
