@@ -85,8 +85,11 @@ class Scene(Client):
         self.truth[stamp] = detection_box(msg) if msg.results and msg.bbox.size_x > 0 else None
 
     def truth_at(self, stamp: Stamp, timeout: float = 10.0) -> Optional[List[float]]:
-        assert self.spin_until(lambda: stamp in self.truth, timeout), f'no ground truth for frame {stamp}'
+        assert self.has_truth(stamp, timeout), f'no ground truth for frame {stamp}'
         return self.truth[stamp]
+
+    def has_truth(self, stamp: Stamp, timeout: float) -> bool:
+        return self.spin_until(lambda: stamp in self.truth, timeout)
 
     def tracked_on_target(self, since: Stamp, within_frames: int, timeout: float = 180.0) -> Detection2D:
         """The first detection after frame `since` on the true box (IoU >= 0.5), within `within_frames`."""
@@ -165,15 +168,20 @@ def _drag_on_target(driver, scene: Scene) -> Tuple[Stamp, List[float], List[floa
     """Drag the true box of the frame the page shows; return the stamp and box the page sent, and the drag.
 
     The page freezes on the frame shown at the press and sends that frame's stamp: usually the frame
-    read here, one later when a frame arrives between this read and the press.
+    read here, one later when a frame arrives between this read and the press. A frame whose truth has not
+    reached this test (a loaded machine) is passed over for the next one, as is a frame without the target.
     """
     view = driver.find_element('id', 'view')
+    box, known = None, 0
     for _ in range(50):
         shown = (int(view.get_attribute('data-stamp-sec')), int(view.get_attribute('data-stamp-nanosec')))
-        box = scene.truth_at(shown)
-        if box is not None:
-            break
+        if scene.has_truth(shown, 2.0):
+            known += 1
+            box = scene.truth[shown]
+            if box is not None:
+                break
         time.sleep(0.2)
+    assert known, 'no frame the page showed has a ground truth here'
     assert box is not None, 'the target never came into view'
     drag_box(driver, view, box)
     _wait_page(driver, lambda: view.get_attribute('data-sent-stamp'), 10, 'the page sent no target')

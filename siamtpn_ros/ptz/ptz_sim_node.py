@@ -107,7 +107,9 @@ class PtzSimNode(Node):
         self.image_pub = self.create_publisher(Image, 'camera/image_raw', qos)
         self.info_pub = self.create_publisher(CameraInfo, 'camera/camera_info', 10)
         self.joint_pub = self.create_publisher(JointState, 'joint_states', 10)
-        self.truth_pub = self.create_publisher(Detection2D, 'groundtruth', 10)
+        # Reliable with a deep history: an evaluator that lags a few seconds behind still gets every
+        # frame's truth (with 10, a subscriber stalled for 0.7 s at 15 Hz lost frames).
+        self.truth_pub = self.create_publisher(Detection2D, 'groundtruth', 100)
         self.create_subscription(JointState, 'cmd', self._on_command, 10)
         self.create_service(Trigger, '~/play', self._on_play)
         self.create_timer(1.0 / v['rate_hz'], self._step)
