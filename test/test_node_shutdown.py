@@ -90,7 +90,9 @@ CASES = [(signal.SIGTERM, state) for state in sorted(STATES)] + \
 @pytest.mark.parametrize('signum, state', CASES, ids=[f'{s.name}-{state}' for s, state in CASES])
 def test_node_exits_promptly_with_code_zero(ros_env, project_checkpoint, record_property, signum, state,
                                             repeat):
-    node = TrackerUnderTest(ros_env, project_checkpoint, max_frame_age_ms=500.0)
+    # 1 s, not the default 0.5: a fresh frame late by more than that on a loaded machine is dropped as stale
+    # without a timing, which the harness waits for; the stale case's frames are 2 s old.
+    node = TrackerUnderTest(ros_env, project_checkpoint, max_frame_age_ms=1000.0)
     try:
         STATES[state](node)
         assert node.process.poll() is None
