@@ -8,16 +8,14 @@ import torch
 
 from conftest import require, SHARED
 from siamtpn_core.cli.train import main as train
-from siamtpn_core.models.config import SiamTPNConfig
 from siamtpn_core.training.datasets import FramePair, Procedural
 from siamtpn_core.training.losses import distillation_loss, LossWeights, siamtpn_loss
 from siamtpn_core.training.pairs import crop_pair_frame, grid_labels, PairProcessor, PairSettings
 from siamtpn_core.training.teacher import NanoTrackTeacher, resample_indices
 from siamtpn_core.training.trainer import latest_checkpoint, Trainer, TrainSettings
+from test_training import TINY
 
 TEACHER = SHARED / 'peers' / 'nanotrack_v2'
-TINY = SiamTPNConfig(stage_channels=(24, 48, 96, 192), stage_repeats=(1, 1, 1), width=32, heads=2,
-                     neck_blocks=1, head_channels=16, template_size=80, search_size=128, unused_blocks=())
 SIDE = 48
 
 
@@ -103,6 +101,7 @@ def test_processor_trusts_the_teacher_on_positives_only(teacher) -> None:
     negative = processor(FramePair(_scene(200, 150), box, _scene(210, 140, seed=2), box, 'scene',
                                    negative=True), rng)
     assert not bool(negative['distilled']) and not negative['positive'].any()
+    assert negative['teacher'].shape == (256,) and not negative['teacher'].any()
 
 
 def test_training_with_the_teacher_logs_and_records_its_term(teacher, tmp_path) -> None:

@@ -20,14 +20,13 @@ import cv2
 import numpy as np
 
 from ..evaluation.metrics import iou
-from ..evaluation.trackers import SequenceTracker
+from ..evaluation.trackers import NANOTRACK_FILES, SequenceTracker
 from .catalogue import ClipEntry
 from .clips import Frame, open_clip
 from .git_objects import BuildError, RepositoryPool
 from .proposals import Box, make_proposer, ProposalSettings
 from .tracks import CropFrame, write_crop_track
 
-TEACHER_FILES = ('nanotrack_backbone_sim.onnx', 'nanotrack_head_sim.onnx')
 
 LOST = 'teacher lost the target'
 LEAVES = 'box leaves the frame'
@@ -81,7 +80,7 @@ class ClipReport:
 def teacher_digests(teacher_dir: str) -> Dict[str, str]:
     """SHA-256 of the teacher's model files, for the provenance."""
     digests = {}
-    for name in TEACHER_FILES:
+    for name in NANOTRACK_FILES:
         with open(os.path.join(teacher_dir, name), 'rb') as handle:
             digests[name] = hashlib.sha256(handle.read()).hexdigest()
     return digests

@@ -8,6 +8,8 @@ import numpy as np
 from tqdm import tqdm
 
 Box = Tuple[float, float, float, float]
+# NanoTrack v2's release: the backbone, then the neck and head (OpenCV's TrackerNano takes both).
+NANOTRACK_FILES = ('nanotrack_backbone_sim.onnx', 'nanotrack_head_sim.onnx')
 # OPE from the true first box, then from shifted and scaled ones (spatial robustness): (dx, dy, scale),
 # the shifts in fractions of the box's width and height.
 STARTS = ((0.0, 0.0, 1.0), (0.1, 0.0, 1.0), (0.0, -0.1, 0.9), (-0.1, 0.1, 1.1))
@@ -68,8 +70,7 @@ class OpenCvSequenceTracker(SequenceTracker):
         self.kind = kind
         self.name = {'csrt': 'CSRT', 'kcf': 'KCF', 'mil': 'MIL', 'nanotrack': 'NanoTrack v2'}[kind]
         if kind == 'nanotrack':
-            backbone = os.path.join(nanotrack_dir, 'nanotrack_backbone_sim.onnx')
-            head = os.path.join(nanotrack_dir, 'nanotrack_head_sim.onnx')
+            backbone, head = (os.path.join(nanotrack_dir, name) for name in NANOTRACK_FILES)
             if not (os.path.isfile(backbone) and os.path.isfile(head)):
                 where = nanotrack_dir or '(no --nanotrack-dir given)'
                 raise TrackerUnavailable(f'NanoTrack model files not found in {where}')

@@ -154,7 +154,8 @@ class PairProcessor:
         if template is None or search is None:
             return None
         (t_crop, _), (s_crop, s_box) = template, search
-        teacher_crop = self.teacher.template_crop(pair.template_image, template_at) if self.teacher else None
+        teacher_crop = (self.teacher.template_crop(pair.template_image, template_at)
+                        if self.teacher and not pair.negative else None)
         if pair.still:
             t_crop = shift_colour(t_crop, rng, s.still_color_jitter)
         t_crop, s_crop, s_box, teacher_crop = self._augment(t_crop, s_crop, s_box, rng, teacher_crop)
@@ -172,11 +173,17 @@ class PairProcessor:
 
     def _with_teacher(self, sample: Dict[str, torch.Tensor], teacher_crop: Optional[np.ndarray],
                       search: np.ndarray) -> Dict[str, torch.Tensor]:
-        """Add the teacher's map on the grid and whether it is learnt from (negatives never are)."""
+        """Add the teacher's map on the grid and whether it is learnt from.
+
+        A negative (no `teacher_crop`) never teaches, so the teacher does not run for it: its map is zeros.
+        """
         if self.teacher is None:
             return sample
-        foreground = self.teacher.foreground(teacher_crop, search, self.grid)
-        trusted = bool(sample['inside'][int(foreground.argmax())])
+        if teacher_crop is None:
+            foreground, trusted = np.zeros(self.grid ** 2, np.float32), False
+        else:
+            foreground = self.teacher.foreground(teacher_crop, search, self.grid)
+            trusted = bool(sample['inside'][int(foreground.argmax())])
         sample['teacher'] = torch.from_numpy(foreground)
         sample['distilled'] = torch.tensor(trusted)
         return sample

@@ -12,9 +12,9 @@ from typing import Sequence, Tuple
 import cv2
 import numpy as np
 
+from ..evaluation.trackers import NANOTRACK_FILES
 from ..preprocessing import sample_target
 
-TEACHER_FILES = ('nanotrack_backbone_sim.onnx', 'nanotrack_head_sim.onnx')
 TEMPLATE_SIZE = 127
 SEARCH_SIZE = 255
 STRIDE = 16
@@ -51,7 +51,7 @@ class NanoTrackTeacher:
     """Foreground probability of NanoTrack v2 at the student's grid points, for one pair at a time."""
 
     def __init__(self, directory: str) -> None:
-        paths = [os.path.join(directory, name) for name in TEACHER_FILES]
+        paths = [os.path.join(directory, name) for name in NANOTRACK_FILES]
         missing = [p for p in paths if not os.path.isfile(p)]
         if missing:
             raise TeacherError(f'teacher files missing: {", ".join(missing)}')
