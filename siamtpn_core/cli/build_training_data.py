@@ -5,10 +5,12 @@
 Writes, outside the repository: `tracks/` (GOT-10k layout, a crop cache: target-centred crops at the
 training scale), `validation/` (the held-out tracks at native resolution, the evaluation layout),
 `stills/` (object crops with their same-class distractors) and `build_report.json` (every entry's
-count or the reason it was refused). Frames and annotations are read from git objects; nothing is
-fetched. An entry that cannot be built (missing mirror or path, a frame count that does not match the
-ground truth, a box outside the image, a frame held out for evaluation) is refused with the reason and
-the exit status is 1.
+count or the reason it was refused). vos.json and mot.json give one track per object or identity
+(`davis_<sequence>_<id>`, `mot17_02_id<N>`, `kitti0000_id<N>`, `detrac20011_id<N>`) beside the
+single-object ones. Frames and annotations are read from git objects; nothing is fetched. An entry
+that cannot be built (missing mirror, commit or path, a frame count that does not match the ground
+truth, a box outside the image, a frame held out for evaluation) is refused with the reason and the
+exit status is 1. Building some kinds (`--only`) into a folder keeps the other kinds' tracks there.
 """
 import argparse
 import contextlib
@@ -19,7 +21,8 @@ from typing import Optional, Sequence
 
 from tqdm import tqdm
 
-from ..data_building.builder import JobResult, plan_jobs, run_job, VALIDATION_TRACKS, write_listing
+from ..data_building.builder import (JobResult, KINDS, plan_jobs, run_job, VALIDATION_TRACKS,
+                                     VALIDATION_VIDEO_TRACKS, write_listing)
 from ..data_building.catalogue import load_catalogue
 from ..data_building.git_objects import BuildError
 
@@ -33,7 +36,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--out', required=True, help='output folder (outside the repository)')
     p.add_argument('--validation', default=','.join(VALIDATION_TRACKS),
                    help='comma-separated catalogue tracks to hold out as the validation set')
-    p.add_argument('--only', choices=('tracks', 'stills'), help='build only the tracks or only the stills')
+    p.add_argument('--validation-video', default=','.join(VALIDATION_VIDEO_TRACKS),
+                   help='comma-separated vos/mot tracks to hold out (no track of their scenes is trained on)')
+    p.add_argument('--only', choices=KINDS, help='build only the single-object tracks (sot.json), the '
+                                                 'stills, the vos.json or the mot.json sequences')
     p.add_argument('--workers', type=int, default=2, help='worker processes')
     return p
 
@@ -49,6 +55,8 @@ def summarise(results: Sequence[JobResult]) -> str:
     for r in results:
         if r.refused:
             lines.append(f'REFUSED {r.kind} {r.name}: {r.refused}')
+        elif r.kind in ('excluded', 'skipped'):
+            lines.append(f'{r.kind} {r.name}: {r.details["reason"]}')
         for reason, examples in ((r.details or {}).get('refused') or {}).items():
             lines.append(f'  {r.name}: {len(examples)} refused ({reason}), e.g. {examples[0]}')
     return '\n'.join(lines)
@@ -60,7 +68,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     try:
         catalogue = load_catalogue(args.catalogue)
         validation = [v for v in args.validation.split(',') if v]
-        jobs = plan_jobs(catalogue, args.mirrors, validation, args.only != 'stills', args.only != 'tracks')
+        video_validation = [v for v in args.validation_video.split(',') if v]
+        jobs = plan_jobs(catalogue, args.mirrors, validation, [args.only] if args.only else KINDS,
+                         video_validation)
     except BuildError as exc:
         print(f'build_training_data: {exc}', file=sys.stderr)
         return 2
@@ -73,8 +83,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             done = pool.imap_unordered(work, jobs)
         else:
             done = map(work, jobs)
-        for result in done:
-            results.append(result)
+        for job_results in done:
+            results += job_results
+            result = job_results[0]
             bar.set_postfix_str(f'{result.name}: {result.refused and "refused" or result.written}')
             bar.update()
     results.sort(key=lambda r: (r.kind, r.name))

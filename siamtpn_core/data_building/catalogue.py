@@ -30,12 +30,18 @@ class TrackEntry:
 
     @classmethod
     def from_record(cls, record: Mapping[str, Any]) -> 'TrackEntry':
-        """From a sot.json entry (both of its shapes: first/last frame files, or a `frame_files` text)."""
+        """From a sot.json entry, in any of its shapes.
+
+        The shapes: first/last frame files with or without line numbers, or a `frame_files` text.
+        """
         name = record.get('track', '?')
         try:
             if 'first_frame_file' in record:
                 first, last = record['first_frame_file'], record['last_frame_file']
-                first_line, last_line = int(record['first_gt_line']), int(record['last_gt_line'])
+                if 'first_gt_line' in record:
+                    first_line, last_line = int(record['first_gt_line']), int(record['last_gt_line'])
+                else:   # the 2026-12-23 shape: a ground-truth file of its own, line 1 = the first frame
+                    first_line, last_line = 1, int(record['n_gt_lines'])
             else:
                 match = re.search(r'([\w.-]+\.\w+)\.\.([\w.-]+\.\w+)', record['frame_files'])
                 if not match:
@@ -116,6 +122,102 @@ class ClipEntry:
             raise BuildError(f'clip {index}: clips.json entry lacks {exc}') from None
 
 
+def _slug(text: str) -> str:
+    return re.sub(r'[^a-z0-9]+', '_', text.lower()).strip('_')
+
+
+@dataclass(frozen=True)
+class VosEntry:
+    """A segmentation sequence of vos.json: a mask PNG per frame, frames as files or one mp4.
+
+    Each object of `object_ids` becomes one track `<name>_<id>`; `palette` masks hold one id per object,
+    binary ones (0/255) a single object.
+    """
+
+    name: str
+    repo: str
+    commit: str
+    frames_dir: str          # '' when the frames are an mp4
+    frames_video: str        # '' when the frames are files
+    frame_suffix: str
+    annotations_dir: str
+    palette: bool
+    object_ids: Tuple[int, ...]
+    n_frames: int
+    n_annotation_files: int
+    first_frame_blob: str
+    usable: bool
+    quality: str
+    licence: str
+
+    @classmethod
+    def from_record(cls, record: Mapping[str, Any]) -> 'VosEntry':
+        """From a vos.json entry; `track_usable_as_is: false` marks masks that make loose boxes."""
+        sequence = record.get('sequence', '?')
+        try:
+            paths = record['paths']
+            first = record['first_frame_file']
+            return cls(f'davis_{_slug(sequence)}', record['repo'], record['commit'],
+                       paths.get('frames_dir', ''), paths.get('frames_video', ''),
+                       os.path.splitext(first.split(' ')[0])[1].lower(), paths['annotations_dir'],
+                       'palette' in record['format'].lower(),
+                       tuple(int(o['id']) for o in record['objects']), int(record['n_frames']),
+                       int(record['n_annotation_files']), record.get('first_frame_blob', ''),
+                       record.get('track_usable_as_is', True) is not False, str(record.get('quality', '')),
+                       str(record.get('licence', '')))
+        except KeyError as exc:
+            raise BuildError(f'vos sequence {sequence}: vos.json entry lacks {exc}') from None
+
+
+@dataclass(frozen=True)
+class MotEntry:
+    """A multi-object sequence of mot.json (MOT gt.txt, KITTI label_02 or UA-DETRAC XML).
+
+    Each identity becomes one track `<name>_id<N>`; `kind` ('mot', 'kitti', 'detrac') picks the parser
+    and the rule of which rows to keep and when the target is hidden (see mot.py).
+    """
+
+    name: str
+    kind: str
+    repo: str
+    commit: str
+    frames_dir: str
+    annotation: str
+    seqinfo: str
+    first_frame_number: int
+    frame_size: Tuple[int, int]
+    n_frames: int
+    n_annotation_lines: int
+    first_frame_blob: str
+    licence: str
+
+    @classmethod
+    def from_record(cls, record: Mapping[str, Any]) -> 'MotEntry':
+        """From a mot.json entry; the name is the dataset's short name and the sequence number."""
+        sequence = record.get('sequence', '?')
+        try:
+            kind = _mot_kind(record['format'])
+            digits = re.findall(r'\d+', sequence)
+            prefix = {'mot': 'mot17_', 'kitti': 'kitti', 'detrac': 'detrac'}[kind]
+            number = digits[1] if kind == 'mot' else digits[-1]   # MOT17-02-DPM: 02
+            paths = record['paths']
+            lines = record.get('n_annotation_lines', record.get('n_boxes'))
+            return cls(f'{prefix}{number}', kind, record['repo'], record['commit'], paths['frames_dir'],
+                       paths['annotation'], paths.get('seqinfo', ''), int(record['first_frame_number']),
+                       (int(record['frame_size'][0]), int(record['frame_size'][1])), int(record['n_frames']),
+                       int(lines), record.get('first_frame_blob', ''), str(record.get('licence', '')))
+        except (KeyError, IndexError, TypeError) as exc:
+            raise BuildError(f'mot sequence {sequence}: mot.json entry lacks {exc}') from None
+
+
+def _mot_kind(text: str) -> str:
+    lowered = text.lower()
+    for marker, kind in (('detrac', 'detrac'), ('kitti', 'kitti'), ('mot', 'mot')):
+        if marker in lowered:
+            return kind
+    raise BuildError(f'unsupported multi-object annotation format {text!r}')
+
+
 @dataclass(frozen=True)
 class Catalogue:
     """Everything the builder reads from the catalogue folder."""
@@ -123,6 +225,8 @@ class Catalogue:
     tracks: Tuple[TrackEntry, ...]
     stills: Tuple[StillSet, ...]
     heldout_blobs: FrozenSet[str]
+    vos: Tuple[VosEntry, ...] = ()
+    mot: Tuple[MotEntry, ...] = ()
 
     def track(self, name: str) -> TrackEntry:
         """Find the track called `name`; BuildError if the catalogue has none."""
@@ -159,10 +263,17 @@ def load_clips(folder: str) -> Tuple[ClipEntry, ...]:
     return tuple(ClipEntry.from_record(r, i) for i, r in enumerate(records))
 
 
+def _read_optional(folder: str, name: str) -> List[Dict[str, Any]]:
+    path = os.path.join(folder, name)
+    return _read_json(path) if os.path.exists(path) else []
+
+
 def load_catalogue(folder: str) -> Catalogue:
-    """Read sot.json, stills.json and heldout_blobs.txt of a catalogue folder."""
+    """Read sot.json, stills.json, heldout_blobs.txt and (where present) vos.json and mot.json."""
     heldout = load_heldout(folder)
     tracks = tuple(TrackEntry.from_record(r) for r in _read_json(os.path.join(folder, 'sot.json')))
     still_records = _read_json(os.path.join(folder, 'stills.json'))
     stills = tuple(StillSet.from_record(r, i) for i, r in enumerate(still_records))
-    return Catalogue(tracks, stills, heldout)
+    vos = tuple(VosEntry.from_record(r) for r in _read_optional(folder, 'vos.json'))
+    mot = tuple(MotEntry.from_record(r) for r in _read_optional(folder, 'mot.json'))
+    return Catalogue(tracks, stills, heldout, vos, mot)
