@@ -1,6 +1,7 @@
-"""The README's ROS commands as a user types them, through the real `ros2` CLI and `ros2 launch`.
+"""The README's and docs' ROS commands as a user types them, through the real `ros2` CLI and `ros2 launch`.
 
-Each command is taken from the README's text (a README edit that breaks a command breaks a test);
+Each command is taken from the text of README.md or a page of docs/ (an edit that breaks a command
+breaks a test; the README is searched first, then docs/ in name order);
 only placeholders (SEQ_DIR, CKPT, the example box) are filled in. Every process runs in a session of
 its own with its own ROS_DOMAIN_ID, ROS_HOME and loopback discovery; `ros2 run` and `ros2 launch` are
 signalled as a group (`ros2 run` does not forward signals to the node it starts).
@@ -27,14 +28,17 @@ VENDOR = ROOT.parent / 'shared' / 'vendor' / 'ros2-jazzy'
 HELPERS = pathlib.Path(__file__).parent / 'helpers'
 
 
+DOCUMENTS = [ROOT / 'README.md'] + sorted((ROOT / 'docs').rglob('*.md'))
+
+
 def readme_command(prefix: str) -> str:
-    """The README line (in a bash block) that starts with `prefix`, without its trailing comment."""
-    text = (ROOT / 'README.md').read_text()
-    for block in re.findall(r'```bash\n(.*?)```', text, re.S):
-        for line in block.splitlines():
-            if line.startswith(prefix):
-                return re.sub(r'\s+#.*$', '', line).rstrip(' &')
-    raise AssertionError(f'no README command starts with {prefix!r}')
+    """The first line (in a bash block of the README, then docs/) that starts with `prefix`, uncommented."""
+    for document in DOCUMENTS:
+        for block in re.findall(r'```bash\n(.*?)```', document.read_text(), re.S):
+            for line in block.splitlines():
+                if line.startswith(prefix):
+                    return re.sub(r'\s+#.*$', '', line).rstrip(' &')
+    raise AssertionError(f'no command in README.md or docs/ starts with {prefix!r}')
 
 
 # Not launch_pytest: the README's own `ros2 run` and `ros2 launch` lines, as a user types them, are tested.
