@@ -26,3 +26,8 @@ ptz_controller_node:
     zoom_edge_margin: 0.1     # zoom out when the box comes this close (fraction) to the frame edge
     compensate_latency: true  # subtract the rotation commanded since the detection's image was taken
     feedforward: 0.9          # share of the estimated target angular rate fed forward (0 = pure PID)
+    # The operator's input (~/manual, ~/centre; see docs/console_manual_control.md).
+    manual_timeout_s: 0.3       # a held manual rate older than this is not forwarded (at most 0.5)
+    centre_gain: 3.0            # 1/s: click-to-centre turn rate per radian still to turn
+    centre_tolerance_deg: 0.3   # click-to-centre ends this close to its goal...
+    centre_time_limit_s: 3.0    # ...or after this long

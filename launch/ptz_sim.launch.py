@@ -51,6 +51,7 @@ def generate_launch_description() -> LaunchDescription:
         Node(package='siamtpn_ros', executable='ptz_controller_node', name='ptz_controller_node',
              output='screen', parameters=[os.path.join(config, 'ptz.yaml')],
              remappings=[('detection', '/tracker_node/detection'), ('tracker_state', '/tracker_node/state'),
+                         ('tracker_stop', '/tracker_node/stop'),
                          ('camera_info', '/camera/camera_info')]),
         *bridge_arguments(),
         # A real head mirrors the simulated one (its wiring and signs checked safely); the simulator

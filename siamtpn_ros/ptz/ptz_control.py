@@ -236,6 +236,10 @@ class HeadPoseHistory:
         while self._samples[0][0] < stamp_s - self.horizon_s:
             self._samples.popleft()
 
+    def latest(self) -> Optional[Tuple[float, float, float]]:
+        """Return the newest sample (stamp, pan, tilt), or None before the first."""
+        return self._samples[-1] if self._samples else None
+
     def at(self, stamp_s: float) -> Optional[Tuple[float, float]]:
         """Return the pose at `stamp_s`, interpolated; None when no samples lie close enough around it."""
         samples = list(self._samples)

@@ -1,18 +1,28 @@
-"""ptz_controller_node: keeps the tracked target centred and sized with pan/tilt/zoom velocity commands."""
+"""ptz_controller_node: keeps the tracked target centred and sized with pan/tilt/zoom velocity commands.
+
+It is the one publisher of the head's command: the operator's own input comes here too (`~/manual`,
+held rates in the velocity form of `~/cmd`; `~/centre`, a clicked pixel to bring to the image centre)
+and is forwarded while the tracker has no target. Manual input while it has one stops the tracker
+first (through `tracker_stop`); a held rate is forwarded only while younger than `manual_timeout_s`.
+"""
+import math
 import sys
 import time
-from typing import List, Optional
+from typing import List, Optional, Tuple
 
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import PointStamped, Twist
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import String
+from std_srvs.srv import Trigger
 from vision_msgs.msg import Detection2D
 
 from ..common.messages import seconds_of
 from ..common.node_runner import run_node
+from .manual_input import (centre_goal, CentreGains, CentreMove, command_age, manual_rates, ManualLimits,
+                           ManualRefused, Rates)
 from .ptz_control import (AxisGains, head_pose_in_law_frame, intrinsics_from_fov, joint_velocities, PtzLaw,
                           ZoomGains)
 
@@ -28,7 +38,19 @@ DEFAULTS = {
     'max_rate': 1.5, 'max_accel': 4.0,
     'zoom_target_fraction': 0.25, 'zoom_band': 0.08, 'zoom_gain': 1.0, 'zoom_max_rate': 0.5,
     'zoom_centre_gate': 0.1, 'zoom_edge_margin': 0.1, 'compensate_latency': True, 'feedforward': 0.9,
+    'manual_timeout_s': 0.3, 'centre_gain': 3.0, 'centre_tolerance_deg': 0.3, 'centre_time_limit_s': 3.0,
 }
+# The tracker states in which it has a target (IDLE: none); manual input then stops it first.
+TARGET_STATES = ('TRACKING', 'UNCERTAIN', 'LOST')
+POSE_MAX_AGE_S = 0.5   # a centre move stops when joint_states are older than this
+THROTTLE_S = 2.0
+
+
+def centre_gains_from(values: dict) -> CentreGains:
+    """Build the click-to-centre gains from parameter values."""
+    return CentreGains(gain=values['centre_gain'], max_rate=values['max_rate'],
+                       tolerance=math.radians(values['centre_tolerance_deg']),
+                       time_limit_s=values['centre_time_limit_s'])
 
 
 def gains_from(values: dict) -> tuple:
@@ -54,7 +76,9 @@ def problems(values: dict) -> List[str]:
         out.append('pan_sign and tilt_sign must be 1.0 or -1.0')
     if not 0.0 <= values['feedforward'] <= 1.5:
         out.append('feedforward must be in [0, 1.5]')
-    return out
+    if not 0.0 < values['manual_timeout_s'] <= 0.5:
+        out.append('manual_timeout_s must be in (0, 0.5]: the dead man stops the head within 0.5 s')
+    return out + centre_gains_from(values).problems()
 
 
 class PtzControllerNode(Node):
@@ -78,12 +102,23 @@ class PtzControllerNode(Node):
         self.detection_time = 0.0
         self.active = False
         self.holding = False  # the tracker says it is not sure of the target: keep the head still
+        self.tracker_state = ''
+        # The operator's input: (joint rates, stamp s, arrival monotonic s) of the last held command.
+        self.manual: Optional[Tuple[Rates, float, float]] = None
+        self.centre: Optional[CentreMove] = None
+        self._stopping_tracker = None   # the pending tracker_stop call
+        # Every callback in the node's one default (mutually exclusive) group, on a single-threaded
+        # executor: the manual state, the tracker's state and the tick never run at the same time.
         self.cmd_pub = self.create_publisher(JointState, '~/cmd', 10)
         self.twist_pub = self.create_publisher(Twist, '~/cmd_twist', 10)
         self.create_subscription(Detection2D, 'detection', self._on_detection, 10)
         self.create_subscription(CameraInfo, 'camera_info', self._on_camera_info, 10)
-        self.create_subscription(String, 'tracker_state', self._on_tracker_state, TRACKER_STATE_QOS)
+        self.state_sub = self.create_subscription(String, 'tracker_state', self._on_tracker_state,
+                                                  TRACKER_STATE_QOS)
         self.create_subscription(JointState, 'joint_states', self._on_joint_states, 10)
+        self.create_subscription(JointState, '~/manual', self._on_manual, 10)
+        self.create_subscription(PointStamped, '~/centre', self._on_centre, 10)
+        self.tracker_stop = self.create_client(Trigger, 'tracker_stop')
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.timer = self.create_timer(1.0 / self.values['rate_hz'], self._step)
 
@@ -119,6 +154,7 @@ class PtzControllerNode(Node):
 
     def _on_tracker_state(self, msg: String) -> None:
         """Act only while the tracker is TRACKING: UNCERTAIN, LOST or IDLE stop the head at once."""
+        self.tracker_state = msg.data
         self.holding = msg.data != 'TRACKING'
         if self.holding:
             self.detection = None
@@ -160,8 +196,90 @@ class PtzControllerNode(Node):
             self.active = False
         self.law.reset()
 
+    # --- the operator's input -------------------------------------------------------------------
+    def _warn(self, text: str) -> None:
+        self.get_logger().warning(text, throttle_duration_sec=THROTTLE_S)
+
+    def _on_manual(self, msg: JointState) -> None:
+        v = self.values
+        try:
+            rates = manual_rates(msg.name, msg.velocity, [v['pan_joint'], v['tilt_joint'], v['zoom_joint']],
+                                 ManualLimits(v['max_rate'], v['zoom_max_rate']))
+        except ManualRefused as exc:
+            self._warn(f'~/manual refused: {exc}')
+            return
+        self.centre = None
+        if not any(rates):   # released: stop now rather than when the last rate goes stale
+            self.manual = None
+            return
+        self.manual = (rates, seconds_of(msg.header), time.monotonic())
+        self._take_over_from_tracker()
+
+    def _on_centre(self, msg: PointStamped) -> None:
+        stamp = seconds_of(msg.header)
+        pose = self.law.head_poses.at(stamp)
+        if pose is None:
+            self._warn(f'~/centre refused: no joint_states around its stamp {stamp:.3f} (the head pose '
+                       'when the clicked image was taken)')
+            return
+        try:
+            goal = centre_goal(msg.point.x, msg.point.y, self._intrinsics(), pose)
+        except ManualRefused as exc:
+            self._warn(f'~/centre refused: {exc}')
+            return
+        self.manual = None
+        self.centre = CentreMove(goal, centre_gains_from(self.values), time.monotonic())
+        self._take_over_from_tracker()
+
+    def _tracker_has_target(self) -> bool:
+        """Whether the tracker has a target (a tracker whose state publisher is gone has none)."""
+        return self.tracker_state in TARGET_STATES and self.count_publishers(self.state_sub.topic_name) > 0
+
+    def _take_over_from_tracker(self) -> None:
+        """Stop the tracker when it has a target: manual input is forwarded once it is IDLE."""
+        if not self._tracker_has_target():
+            return
+        if self._stopping_tracker is not None and not self._stopping_tracker.done():
+            return
+        if not self.tracker_stop.service_is_ready():
+            self._warn(f'manual input not forwarded: the tracker is {self.tracker_state} and '
+                       f'{self.tracker_stop.srv_name} is not offered')
+            return
+        self.get_logger().info(f'manual input while the tracker is {self.tracker_state}: stopping it first')
+        self._stopping_tracker = self.tracker_stop.call_async(Trigger.Request())
+
+    def _manual_now(self) -> Optional[Rates]:
+        """Return the joint rates of the operator's input in force now, or None when there is none."""
+        if self._tracker_has_target():
+            return None
+        if self.manual is not None:
+            rates, stamp, arrival = self.manual
+            age = command_age(stamp, self.get_clock().now().nanoseconds * 1e-9, arrival, time.monotonic())
+            if age <= self.values['manual_timeout_s']:
+                return rates[0] * self.values['pan_sign'], rates[1] * self.values['tilt_sign'], rates[2]
+            self.manual = None
+        if self.centre is not None:
+            outputs = self._centre_outputs()
+            if outputs is not None:
+                return (*joint_velocities(*outputs, self.values['pan_sign'], self.values['tilt_sign']), 0.0)
+            self.centre = None
+        return None
+
+    def _centre_outputs(self) -> Optional[Tuple[float, float]]:
+        latest = self.law.head_poses.latest()
+        now = self.get_clock().now().nanoseconds * 1e-9
+        if latest is None or now - latest[0] > POSE_MAX_AGE_S:
+            self._warn('click-to-centre stopped: joint_states stopped coming')
+            return None
+        return self.centre.rates(latest[1:], time.monotonic())
+
     def _step(self) -> None:
         now = time.monotonic()
+        manual = self._manual_now()
+        if manual is not None:
+            self._publish(*manual)
+            self.active = True
+            return
         if self.detection is None or self._detection_age() > self.values['timeout_s']:
             self._stop()
             return
