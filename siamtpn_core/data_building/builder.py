@@ -149,6 +149,7 @@ def write_listing(out: str, results: Sequence[JobResult]) -> None:
         os.makedirs(os.path.join(out, 'tracks'), exist_ok=True)
         with open(listing, 'w') as handle:
             handle.write('\n'.join(tracks) + '\n')
+    os.makedirs(out, exist_ok=True)
     report_path = os.path.join(out, 'build_report.json')
     kept = [r for r in _read_report(report_path) if r.get('name') not in ours]
     with open(report_path, 'w') as handle:
