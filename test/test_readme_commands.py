@@ -243,6 +243,27 @@ def test_the_readme_bag_session(cli, tmp_path):
     assert (tmp_path / 'eval' / 'out_bag').is_dir() or list((tmp_path / 'eval').glob('*.png')), rows
 
 
+def test_the_digital_ptz_session_of_the_docs(cli):
+    """docs/ptz_control.md's three lines: launch over a recording, pick on the held frame, play."""
+    sequence = require(SEQUENCES / 'uav_boat1', 'real evaluation sequence')
+    launch = cli.start(readme_command('ros2 launch siamtpn_ros ptz_sim.launch.py sequence:=')
+                       .replace('SEQ_DIR', str(sequence)), 'launch')
+    expected = {'/ptz_sim_node', '/tracker_node', '/ptz_controller_node'}
+    nodes = cli.until('ros2 node list', lambda r: expected <= set(r.stdout.split()), timeout=90)
+    assert expected <= set(nodes.stdout.split()), nodes.stdout + launch.log_path.read_text()[-2000:]
+    b = _visible_truth(cli)['bbox']  # the held first frame's true box, in the window
+    box = [round(v) for v in (b['center']['position']['x'] - b['size_x'] / 2,
+                              b['center']['position']['y'] - b['size_y'] / 2, b['size_x'], b['size_y'])]
+    pick = readme_command('ros2 param set /tracker_node target_box "[x')
+    taken = cli.until(pick.replace('[x, y, w, h]', '[' + ', '.join(map(str, box)) + ']'),
+                      lambda r: 'Set parameter successful' in r.stdout, timeout=30)
+    assert 'Set parameter successful' in taken.stdout, taken.stdout + taken.stderr
+    played = cli.run(readme_command('ros2 service call /ptz_sim_node/play'))
+    assert played.returncode == 0 and 'success=True' in played.stdout, played.stdout + played.stderr
+    assert _echo_detection(cli)['bbox']['size_x'] > 0
+    assert cli.interrupt(launch, timeout=20) == 0
+
+
 def test_ros2_launch_with_the_mavlink_bridge_drives_a_vehicle_and_releases_it(cli):
     """The README's simulated loop mirrored onto a (loopback) MAVLink gimbal: the controller's commands."""
     vehicles = pytest.importorskip('mavlink_vehicle', reason='pymavlink is not installed')
