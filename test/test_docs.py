@@ -8,7 +8,7 @@
   (a float written with a decimal point, rounded to the digits shown).
 - Tables and captions marked `<!-- figures: ... -->` hold the figures of docs/figures/data.json, which
   scripts/make_doc_figures.py draws; that file's borrowed figures agree with the model record; the
-  script writes every picture the docs show.
+  script writes every picture the docs show, and the committed pictures are what it writes.
 """
 import ast
 import importlib
@@ -281,3 +281,7 @@ def test_the_script_writes_every_picture_the_docs_show(tmp_path: pathlib.Path) -
     written = {p.name for p in tmp_path.glob('*.png')}
     committed = {p.name for p in FIGURES.glob('*.png')}
     assert shown <= written == committed, (shown, written, committed)
+    # matplotlib is pinned (requirements/base.txt) and its fonts ship with it: the same data, the same bytes.
+    stale = [name for name in sorted(written)
+             if (tmp_path / name).read_bytes() != (FIGURES / name).read_bytes()]
+    assert not stale, f'{stale} in docs/figures: not what the script draws; run scripts/make_doc_figures.py'
