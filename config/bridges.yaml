@@ -1,4 +1,4 @@
-# Head bridges (`bridge:=mavlink|onvif` in the launch files); see the README, "Driving a real head".
+# Head bridges (`bridge:=mavlink|onvif` in the launch files); see docs/real_heads.md.
 # Both: cmd (the controller's JointState velocities) in, joint_states (the head's reported pose) out.
 mavlink_gimbal_bridge:
   ros__parameters:

@@ -3,7 +3,7 @@
     ros2 launch siamtpn_ros siamtpn.launch.py image:=/camera/image_raw [bridge:=mavlink connection:=...]
     ONVIF_PASSWORD=... ros2 launch siamtpn_ros siamtpn.launch.py bridge:=onvif camera_host:=H camera_user:=U
     ros2 launch siamtpn_ros siamtpn.launch.py image:=/camera/image_raw [console:=true]
-(`bridge`: none, mavlink or onvif; see the README, "Driving a real head". `console:=true` adds
+(`bridge`: none, mavlink or onvif; see docs/real_heads.md. `console:=true` adds
 operator_console on the same image, http://127.0.0.1:8080/.)
 """
 import os

@@ -47,7 +47,7 @@ class BridgeNode(Node):
         super().__init__(name)
         self.defaults = {**COMMON_DEFAULTS, **defaults}
         for key, default in self.defaults.items():
-            text = descriptions.get(key, f'see the README, {name}: {key}')
+            text = descriptions.get(key, f'see docs/real_heads.md, {name}: {key}')
             self.declare_parameter(key, default, ParameterDescriptor(description=text, read_only=True))
         self.values = {key: self.get_parameter(key).value for key in self.defaults}
         reasons = common_problems(self.values) + self.problems(self.values)
