@@ -9,7 +9,7 @@ setup(
     name=PACKAGE,
     version='0.1.0',
     packages=find_packages(include=['siamtpn_core', 'siamtpn_core.*', 'siamtpn_ros', 'siamtpn_ros.*']),
-    package_data={'siamtpn_core': ['data/*.pt', 'data/*.json', 'kernels/*.c'],
+    package_data={'siamtpn_core': ['data/*.pt', 'data/*.json', 'kernels/*.c', 'kernels/*.h'],
                   'siamtpn_ros.console': ['static/*.html', 'static/*.js', 'static/*.css']},
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),

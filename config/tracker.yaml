@@ -3,7 +3,7 @@ tracker_node:
   ros__parameters:
     weights: ""               # checkpoint: official .pth.tar, bare state_dict or siamtpn_ros; "": the default model
     backend: auto             # auto: the fastest that runs on this kind of CPU (siamtpn_core/backends/auto.py);
-                              # or torch (fp32 reference, official equivalence), onnxruntime, openvino, amx
+                              # or torch (fp32 reference, official equivalence), onnxruntime, openvino, amx, avx2
     precision: auto           # auto (the backend's fastest here), fp32, bf16 (openvino, amx),
                               # int8 (openvino, onnxruntime)
     threads: 1

@@ -137,7 +137,8 @@ def main() -> int:
     parser.add_argument('--seconds', type=float, default=20.0, help='stream length per rate')
     parser.add_argument('--weights', help='checkpoint (default: seeded random weights of the official size)')
     parser.add_argument('--frames', type=int, default=60, help='distinct frames cycled through')
-    parser.add_argument('--backend', default='torch', choices=['torch', 'onnxruntime', 'openvino', 'amx'])
+    parser.add_argument('--backend', default='torch',
+                        choices=['torch', 'onnxruntime', 'openvino', 'amx', 'avx2'])
     parser.add_argument('--precision', default='fp32', choices=['fp32', 'bf16'])
     args = parser.parse_args()
     env = isolated_ros_environment()

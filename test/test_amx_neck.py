@@ -93,7 +93,7 @@ def test_amx_neck_refuses_tokens_of_another_size():
 
 @needs_amx
 def test_vector_gelu_and_exp_are_accurate():
-    library = load_library(amx_neck.SOURCE)
+    library = load_library(amx_neck.SOURCE, amx_neck.COMPILE_FLAGS)
     x = np.linspace(-12, 12, 160000, dtype=np.float32)
     out = np.empty_like(x)
     pointer = ctypes.c_void_p
@@ -121,7 +121,7 @@ def test_a_failing_compiler_is_a_clear_error_and_openvino_runs(project_checkpoin
     monkeypatch.setenv('SIAMTPN_CACHE', str(tmp_path))  # no build cached there
     monkeypatch.setenv('CC', 'false')
     with pytest.raises(SiamTPNError, match='compiling neck_amx.c failed'):
-        load_library(amx_neck.SOURCE)
+        load_library(amx_neck.SOURCE, amx_neck.COMPILE_FLAGS)
     with pytest.warns(RuntimeWarning, match='compiling neck_amx.c failed'):
         engine = create_backend('amx', load_model(str(project_checkpoint)), 'bf16', 80, 256)
     assert engine.name == 'openvino'

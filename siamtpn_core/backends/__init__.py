@@ -1,4 +1,7 @@
-"""Inference backends behind one interface: `torch` (the fp32 reference), `onnxruntime`, `openvino`, `amx`."""
+"""Inference backends behind one interface: `torch`, `onnxruntime`, `openvino`, `amx` and `avx2`.
+
+`torch` is the fp32 reference; `amx` and `avx2` run OpenVINO with a fused-neck kernel of ours.
+"""
 import warnings
 from typing import Dict, Tuple
 
@@ -13,8 +16,11 @@ PRECISIONS: Dict[str, Tuple[str, ...]] = {'torch': ('fp32', 'auto'),
                                           'onnxruntime': ('fp32', 'int8', 'auto'),
                                           'openvino': ('fp32', 'bf16', 'int8', 'auto'),
                                           'amx': ('bf16', 'auto'),
+                                          'avx2': ('fp32', 'auto'),
                                           'auto': ('fp32', 'bf16', 'int8', 'auto')}
 INT8_BACKENDS = (('openvino', 'int8'), ('onnxruntime', 'int8'))
+# Backends whose neck is a kernel of ours: asked for where it cannot run, they run 'openvino' and say why.
+KERNEL_BACKENDS = ('amx', 'avx2')
 
 
 def available_backends() -> list:
@@ -28,8 +34,9 @@ def create_backend(name: str, model: SiamTPN, precision: str = 'fp32', template_
 
     'auto' builds the first entry of this CPU kind's order (`auto.cpu_kind()`) that runs here (with a
     precision other than auto, only entries of that precision); each runs only where it works (amx:
-    AMX-BF16 and a C compiler; openvino bf16: the package, and bf16 where the CPU has it, else it runs
-    f32 and says so). The backend's `name` and `precision` say which it took.
+    AMX-BF16 and a C compiler; avx2: AVX2, FMA and a C compiler; openvino bf16: the package, and bf16
+    where the CPU has it, else it runs f32 and says so). The backend's `name` and `precision` say which
+    it took.
     """
     if name not in PRECISIONS:
         raise SiamTPNError(f"unknown backend '{name}' (available: {', '.join(available_backends())})")
@@ -42,15 +49,16 @@ def create_backend(name: str, model: SiamTPN, precision: str = 'fp32', template_
     try:
         return _build(name, model, precision, template_size, search_size, threads)
     except KernelUnavailableError as error:
-        if name != 'amx':
+        if name not in KERNEL_BACKENDS:
             raise
-        warnings.warn(f"backend 'amx' cannot run here ({error}); running 'openvino' instead", RuntimeWarning)
+        warnings.warn(f"backend '{name}' cannot run here ({error}); running 'openvino' instead",
+                      RuntimeWarning)
     return _build('openvino', model, precision, template_size, search_size, threads)
 
 
 def _build(name: str, model: SiamTPN, precision: str, template_size: int, search_size: int,
            threads: int) -> InferenceBackend:
-    """Exactly the named backend; KernelUnavailableError where the amx kernel cannot run."""
+    """Exactly the named backend; KernelUnavailableError where its kernel (amx, avx2) cannot run."""
     if name == 'torch':
         return TorchBackend(model, template_size, search_size)
     if name == 'onnxruntime':
@@ -59,6 +67,9 @@ def _build(name: str, model: SiamTPN, precision: str, template_size: int, search
     if name == 'amx':
         from .amx_backend import AmxBackend
         return AmxBackend(model, template_size, search_size, threads)
+    if name == 'avx2':
+        from .avx2_backend import Avx2Backend
+        return Avx2Backend(model, template_size, search_size, threads)
     from .openvino_backend import OpenVinoBackend
     return OpenVinoBackend(model, template_size, search_size, threads, precision)
 

@@ -1,4 +1,4 @@
-"""Compile a kernel's C source into a shared library in the cache, once per source and compiler."""
+"""Compile a kernel's C source into a shared library in the cache, once per source, flags and compiler."""
 import ctypes
 import hashlib
 import os
@@ -6,12 +6,10 @@ import pathlib
 import shutil
 import subprocess
 import tempfile
+from typing import Sequence
 
 from ..cache import cache_root
 from ..errors import KernelUnavailableError
-
-FLAGS = ('-O2', '-std=c11', '-fPIC', '-shared', '-mavx512f', '-mavx512bw', '-mavx512vl', '-mavx512bf16',
-         '-mfma', '-mamx-tile', '-mamx-bf16')
 
 
 def cpu_flags() -> set:
@@ -33,18 +31,20 @@ def _compiler() -> str:
     return compiler
 
 
-def load_library(source: pathlib.Path) -> ctypes.CDLL:
-    """Load the compiled `source`, building it into the cache if no build of it and the compiler exists."""
+def load_library(source: pathlib.Path, flags: Sequence[str]) -> ctypes.CDLL:
+    """Load `source` compiled with `flags`, building it into the cache if no such build exists."""
     compiler = _compiler()
     version = subprocess.run([compiler, '--version'], capture_output=True, text=True).stdout
-    key = hashlib.sha256(source.read_bytes() + ' '.join(FLAGS).encode() + version.encode()).hexdigest()
+    headers = b''.join(h.read_bytes() for h in sorted(source.parent.glob('*.h')))  # what it may include
+    text = source.read_bytes() + headers + ' '.join(flags).encode() + version.encode()
+    key = hashlib.sha256(text).hexdigest()
     target = cache_root() / 'kernels' / f'{source.stem}-{key[:16]}.so'
     if not target.is_file():
         target.parent.mkdir(parents=True, exist_ok=True)
         handle, staging = tempfile.mkstemp(suffix='.so', dir=target.parent)
         os.close(handle)
         try:
-            result = subprocess.run([compiler, *FLAGS, '-o', staging, str(source), '-lm', '-lpthread'],
+            result = subprocess.run([compiler, *flags, '-o', staging, str(source), '-lm', '-lpthread'],
                                     capture_output=True, text=True)
             if result.returncode != 0:
                 raise KernelUnavailableError(

@@ -25,37 +25,12 @@
 #include <sys/syscall.h>
 #include <unistd.h>
 
+#include "neck_layout.h"
+
 #define ARCH_REQ_XCOMP_PERM 0x1023
 #define XFEATURE_XTILEDATA 18
 
 typedef uint16_t bf16;
-
-typedef struct {
-    const bf16 *weight; /* packed (in x out) */
-    const float *bias;  /* out */
-    int in, out;
-} Linear;
-
-typedef struct {
-    const float *gamma, *beta;
-    float eps;
-} Norm;
-
-/* One AttentionBlock. source: 0 = its own query pooled by `pool`, 1 = P5 tokens, 2 = P3 tokens pooled. */
-typedef struct {
-    Norm norm1, norm2, norm3, reduce_norm;
-    Linear q, kv, proj, fc1, fc2, reduce;
-    int source, pool;
-} Block;
-
-typedef struct {
-    int dim, heads, hidden;
-    int side3, side4, side5; /* P3, P4, P5 maps are side x side */
-    int fusion_blocks;       /* each: self, P5 and P3 blocks, in that order */
-    const Block *blocks;
-    float *work;             /* workspace of neck_workspace_floats() floats, 64-byte aligned */
-    void *pool;              /* from neck_pool_create(), or NULL: the caller's thread only */
-} Neck;
 
 typedef struct {
     uint8_t palette, start_row, reserved[14];
@@ -260,7 +235,7 @@ typedef struct {
 /* block = a[m : m + 32, :] . W[:, n : n + 32], two row tiles by two column tiles. */
 static void multiply_block(const Product *job, int m, int n, float block[32][32]) {
     const int lda = job->lda, k_pairs = job->layer->in / 2;
-    const bf16 *a = job->a, *w0 = job->layer->weight + (size_t)(n / 16) * k_pairs * 32;
+    const bf16 *a = job->a, *w0 = (const bf16 *)job->layer->weight + (size_t)(n / 16) * k_pairs * 32;
     const bf16 *w1 = w0 + (size_t)k_pairs * 32;
     _tile_zero(0);
     _tile_zero(1);

@@ -12,8 +12,8 @@ ROBUST = RobustConfig()
 DEFAULTS: Dict[str, Tuple[Any, str]] = {
     'weights': ('', 'checkpoint: official .pth.tar, bare state_dict or siamtpn_ros format; '
                     'empty: the shipped default model'),
-    'backend': ('auto', 'inference backend: auto (the fastest that runs here), torch, onnxruntime, openvino '
-                        'or amx'),
+    'backend': ('auto', 'inference backend: auto (the fastest that runs here), torch, onnxruntime, openvino, '
+                        'amx or avx2'),
     'precision': ('auto', "inference precision: auto (the backend's fastest on this kind of CPU), fp32, "
                           'bf16 (openvino, amx) or int8 (openvino, onnxruntime)'),
     'threads': (1, 'CPU threads for inference'),
