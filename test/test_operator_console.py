@@ -6,38 +6,28 @@ tracker must go on tracking.
 """
 import asyncio
 import contextlib
-import http.client
 import itertools
-import json
-import re
 import subprocess
 import threading
 import time
-from typing import Dict, List, Optional, Tuple
+from typing import Optional
 
 import cv2
 import numpy as np
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CompressedImage
-from std_msgs.msg import String
 from vision_msgs.msg import Detection2D
 
 import launch_helpers  # first: it skips the module where launch_pytest is not installed
 import launch_pytest
-from browser_harness import chromium_or_skip, drag_box
+from browser_harness import chromium_or_skip
+from console_harness import (box_iou, console_address, drag_on_target, post, RELIABLE, request, Scene,
+                             shown_frames, stamp_of, TOKEN, view_frames, wait_page)
 from ros_harness import Client, start_node
-from siamtpn_core.evaluation.metrics import iou
 from siamtpn_ros.bags.bag_io import detection_box
 
-TOKEN = 'console-test-token'
 RATE_HZ = 15.0
 TRACKED_WITHIN_S = 10.0   # of camera time: counted in camera frames, so a loaded machine is not judged
-RELIABLE = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-Stamp = Tuple[int, int]
 
 
 @launch_pytest.fixture(scope='module')
@@ -60,139 +50,10 @@ def console_launch(ros_env: dict) -> launch_helpers.LaunchFixture:
     return launch_helpers.isolated(ros_env, sim, tracker, console, compressed)
 
 
-class Scene(Client):
-    """The simulator's ground truth and what the tracker publishes, by frame stamp."""
-
-    def __init__(self) -> None:
-        super().__init__('console_test')
-        self.truth: Dict[Stamp, Optional[List[float]]] = {}
-        self.frames: List[Stamp] = []
-        self.detections: List[Detection2D] = []
-        self.states: List[str] = []
-        self.timings = 0
-        subscribe = self.node.create_subscription
-        subscribe(Detection2D, '/groundtruth', self._on_truth, RELIABLE)
-        subscribe(Detection2D, '/tracker_node/detection', self.detections.append, RELIABLE)
-        subscribe(String, '/tracker_node/state', lambda m: self.states.append(m.data), LATCHED)
-        subscribe(DiagnosticArray, '/tracker_node/timing', self._on_timing, RELIABLE)
-
-    def _on_timing(self, msg: DiagnosticArray) -> None:
-        self.timings += 1
-
-    def _on_truth(self, msg: Detection2D) -> None:
-        stamp = _stamp(msg)
-        self.frames.append(stamp)
-        self.truth[stamp] = detection_box(msg) if msg.results and msg.bbox.size_x > 0 else None
-
-    def truth_at(self, stamp: Stamp, timeout: float = 10.0) -> Optional[List[float]]:
-        assert self.has_truth(stamp, timeout), f'no ground truth for frame {stamp}'
-        return self.truth[stamp]
-
-    def has_truth(self, stamp: Stamp, timeout: float) -> bool:
-        return self.spin_until(lambda: stamp in self.truth, timeout)
-
-    def tracked_on_target(self, since: Stamp, within_frames: int, timeout: float = 180.0) -> Detection2D:
-        """The first detection after frame `since` on the true box (IoU >= 0.5), within `within_frames`."""
-        def found() -> Optional[Detection2D]:
-            for detection in self.detections:
-                stamp = _stamp(detection)
-                if stamp >= since and self.truth.get(stamp) is not None and \
-                        _iou(detection_box(detection), self.truth[stamp]) >= 0.5:
-                    return detection
-            return None
-
-        def decided() -> bool:
-            return found() is not None or self.frames_after(since) > within_frames
-        assert self.spin_until(decided, timeout), f'the simulator did not get {within_frames} frames further'
-        detection = found()
-        assert detection is not None and self.frames_after(since, _stamp(detection)) <= within_frames, (
-            f'no detection on the target within {within_frames} frames: '
-            f'{[(_stamp(d), detection_box(d), self.truth.get(_stamp(d))) for d in self.detections[-3:]]}')
-        return detection
-
-    def frames_after(self, since: Stamp, until: Optional[Stamp] = None) -> int:
-        return sum(1 for s in self.frames if since < s and (until is None or s <= until))
-
-    def wait_for_tracker(self, timeout: float = 120.0) -> None:
-        """Wait until the tracker has taken frames (it answers each on ~/timing) and is IDLE.
-
-        Also until ground truth flows: each topic is matched on its own, and a frame the console
-        shows before /groundtruth is matched never gets a true box here.
-        """
-        assert self.spin_until(lambda: self.timings >= 5, timeout), 'tracker_node processes no frames'
-        assert self.spin_until(lambda: len(self.frames) >= 5, timeout), 'the simulator sends no ground truth'
-        self.wait_for_state('IDLE')
-
-    def wait_for_state(self, state: str, timeout: float = 60.0) -> None:
-        assert self.spin_until(lambda: self.states and self.states[-1] == state, timeout), self.states[-5:]
-
-
-def _stamp(msg) -> Stamp:
-    return msg.header.stamp.sec, msg.header.stamp.nanosec
-
-
-def _iou(a, b) -> float:
-    return float(iou([a], [b])[0])
-
-
-def console_address(launched: launch_helpers.LaunchedNode, timeout: float = 60.0) -> Tuple[str, int]:
-    """Return (host, port) the console logged it serves on."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        match = re.search(r'operator console for \S+ at http://([\d.]+):(\d+)/', launched.output())
-        if match:
-            return match.group(1), int(match.group(2))
-        time.sleep(0.2)
-    raise AssertionError(f'the console never said where it serves:\n{launched.output()[-2000:]}')
-
-
-# --- the browser ---------------------------------------------------------------------------------------
-def _view_frames(driver) -> int:
-    return int(driver.find_element('id', 'view').get_attribute('data-frames') or 0)
-
-
-def _wait_page(driver, condition, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        assert time.monotonic() < deadline, f'{what} (page: {driver.find_element("id", "message").text!r})'
-        time.sleep(0.1)
-
-
 def _shows_a_tracked_box(driver) -> bool:
     return driver.execute_script('return window.consoleShown && window.consoleShown.result && '
                                  "window.consoleShown.result.state === 'TRACKING' && "
                                  '!!window.consoleShown.result.box')
-
-
-def _drag_on_target(driver, scene: Scene) -> Tuple[Stamp, List[float], List[float]]:
-    """Drag the true box of the frame the page shows; return the stamp and box the page sent, and the drag.
-
-    The page freezes on the frame shown at the press and sends that frame's stamp: usually the frame
-    read here, one later when a frame arrives between this read and the press. A frame whose truth has not
-    reached this test (a loaded machine) is passed over for the next one, as is a frame without the target.
-    """
-    view = driver.find_element('id', 'view')
-    box, known = None, 0
-    for _ in range(50):
-        shown = (int(view.get_attribute('data-stamp-sec')), int(view.get_attribute('data-stamp-nanosec')))
-        if scene.has_truth(shown, 2.0):
-            known += 1
-            box = scene.truth[shown]
-            if box is not None:
-                break
-        time.sleep(0.2)
-    assert known, 'no frame the page showed has a ground truth here'
-    assert box is not None, 'the target never came into view'
-    drag_box(driver, view, box)
-    _wait_page(driver, lambda: view.get_attribute('data-sent-stamp'), 10, 'the page sent no target')
-    sec, nanosec = view.get_attribute('data-sent-stamp').split('.')
-    sent_stamp = (int(sec), int(nanosec))
-    assert sent_stamp >= shown, (sent_stamp, shown)
-    message = driver.find_element('id', 'message')
-    _wait_page(driver, lambda: not message.text.startswith('setting the target'), 30,
-               'the console never answered')
-    assert 'taken' in message.text, (message.text, box)  # a refusal says why
-    return sent_stamp, [float(v) for v in view.get_attribute('data-sent-box').split(',')], list(box)
 
 
 @pytest.mark.launch(fixture=console_launch)
@@ -203,7 +64,7 @@ def test_a_box_dragged_on_the_page_is_tracked_and_stop_and_escape_end_it(console
     try:
         scene.wait_for_tracker()
         driver.get(f'http://{host}:{port}/?token={TOKEN}')
-        _wait_page(driver, lambda: _view_frames(driver) >= 3, 90, 'the page shows no frames')
+        wait_page(driver, lambda: view_frames(driver) >= 3, 90, 'the page shows no frames')
         view = driver.find_element('id', 'view')
         frame_w, frame_h = int(view.get_attribute('width')), int(view.get_attribute('height'))
         assert (frame_w, frame_h) == (640, 360)
@@ -213,84 +74,37 @@ def test_a_box_dragged_on_the_page_is_tracked_and_stop_and_escape_end_it(console
 
         for ending in ('stop', 'Escape'):
             scene.wait_for_state('IDLE')
-            stamp, sent, dragged = _drag_on_target(driver, scene)
-            assert _iou(sent, dragged) >= 0.9, (sent, dragged)  # page pixels back to the frame's
-            assert _iou(sent, scene.truth_at(stamp)) >= 0.5, (sent, scene.truth_at(stamp))
+            stamp, sent, dragged = drag_on_target(driver, scene)
+            assert box_iou(sent, dragged) >= 0.9, (sent, dragged)  # page pixels back to the frame's
+            assert box_iou(sent, scene.truth_at(stamp)) >= 0.5, (sent, scene.truth_at(stamp))
             tracked = scene.tracked_on_target(stamp, int(TRACKED_WITHIN_S * RATE_HZ))
             assert scene.spin_until(lambda: 'TRACKING' in scene.states[-3:], 10), scene.states[-5:]
-            _wait_page(driver, lambda: driver.find_element('id', 'state').text == 'TRACKING', 30,
-                       'the page does not show TRACKING')
+            wait_page(driver, lambda: driver.find_element('id', 'state').text == 'TRACKING', 30,
+                      'the page does not show TRACKING')
             if ending == 'stop':
-                _wait_page(driver, lambda: _shows_a_tracked_box(driver), 30, 'no tracked box drawn')
+                wait_page(driver, lambda: _shows_a_tracked_box(driver), 30, 'no tracked box drawn')
                 driver.save_screenshot(str(tmp_path / 'operator_console.png'))
                 driver.find_element('id', 'stop').click()
             else:
                 from selenium.webdriver.common.keys import Keys
                 driver.find_element('tag name', 'body').send_keys(Keys.ESCAPE)
             scene.wait_for_state('IDLE', 30)
-            _wait_page(driver, lambda: 'tracking stopped' in driver.find_element('id', 'message').text, 30,
-                       f'the page does not say the tracking stopped ({ending})')
+            wait_page(driver, lambda: 'tracking stopped' in driver.find_element('id', 'message').text, 30,
+                      f'the page does not say the tracking stopped ({ending})')
             assert tracked.id
         assert (tmp_path / 'operator_console.png').stat().st_size > 10_000
     finally:
         with contextlib.suppress(OSError):  # a failure above must not leave the shared tracker tracking
-            _post(port, '/api/stop', {})
+            post(port, '/api/stop', {})
         driver.quit()
         scene.close()
 
 
 # --- requests a broken or hostile client sends ------------------------------------------------------------
-def _request(port: int, method: str, path: str, body: bytes = b'', headers: Optional[dict] = None,
-             token: Optional[str] = TOKEN) -> Tuple[int, dict]:
-    connection = http.client.HTTPConnection('127.0.0.1', port, timeout=30)
-    headers = dict(headers or {})
-    if token is not None:
-        headers.setdefault('Authorization', f'Bearer {token}')
-    try:
-        connection.request(method, path, body=body, headers=headers)
-        response = connection.getresponse()
-        text = response.read().decode()
-    finally:
-        connection.close()
-    try:
-        return response.status, json.loads(text)
-    except ValueError:
-        return response.status, {'error': text}
-
-
-def _post(port: int, path: str, value, **options) -> Tuple[int, dict]:
-    body = value if isinstance(value, bytes) else json.dumps(value).encode()
-    headers = options.pop('headers', {'Content-Type': 'application/json'})
-    return _request(port, 'POST', path, body, headers, **options)
-
-
-async def _shown_frames(port: int, count: int, token: Optional[str] = TOKEN, with_jpeg: bool = False) -> list:
-    """Open the view's WebSocket as the page does; return the descriptions of `count` frames.
-
-    With `with_jpeg`, (description, JPEG bytes) pairs.
-    """
-    import aiohttp
-    frames = []
-    async with aiohttp.ClientSession() as session:
-        params = {'token': token} if token else None
-        async with session.ws_connect(f'http://127.0.0.1:{port}/ws', params=params,
-                                      timeout=aiohttp.ClientWSTimeout(ws_close=5)) as ws:
-            description = None
-            async for message in ws:
-                if message.type == aiohttp.WSMsgType.TEXT and json.loads(message.data)['type'] == 'frame':
-                    description = json.loads(message.data)
-                elif message.type == aiohttp.WSMsgType.BINARY and description is not None:
-                    frames.append((description, message.data) if with_jpeg else description)
-                    description = None
-                    if len(frames) >= count:
-                        break
-    return frames
-
-
 def _websocket_refusal(port: int, token: Optional[str]) -> int:
     import aiohttp
     try:
-        asyncio.run(_shown_frames(port, 1, token))
+        asyncio.run(shown_frames(port, 1, token))
     except aiohttp.WSServerHandshakeError as exc:
         return exc.status
     return 101
@@ -304,13 +118,13 @@ def test_malformed_and_unauthenticated_requests_are_refused_and_the_tracker_keep
     try:
         scene.wait_for_tracker()
         # A client of the API as the page is: the stamp of a frame it was shown, the true box on it.
-        for frame in reversed(asyncio.run(_shown_frames(port, 5))):
+        for frame in reversed(asyncio.run(shown_frames(port, 5))):
             stamp = (frame['stamp']['sec'], frame['stamp']['nanosec'])
             if scene.truth_at(stamp) is not None:
                 break
         x, y, w, h = (round(v) for v in scene.truth_at(stamp))   # integers, as JSON often has them
         target = {'x': x, 'y': y, 'w': w, 'h': h, 'stamp': frame['stamp']}
-        status, answer = _post(port, '/api/target', target)
+        status, answer = post(port, '/api/target', target)
         assert status == 200 and 'taken' in answer['message'], answer
         first = scene.tracked_on_target(stamp, int(TRACKED_WITHIN_S * RATE_HZ))
 
@@ -321,26 +135,26 @@ def test_malformed_and_unauthenticated_requests_are_refused_and_the_tracker_keep
         nan_box = b'{"x": NaN, "y": 1, "w": 5, "h": 5, "stamp": {"sec": 1, "nanosec": 0}}'
         no_stamp = {k: v for k, v in target.items() if k != 'stamp'}
         refused = [
-            (_request(port, 'GET', '/', token=None), 401, 'token required'),
-            (_request(port, 'GET', '/api/status', token='wrong-token-123'), 401, 'wrong token'),
-            (_post(port, '/api/stop', {}, token=None), 401, 'token required'),
-            (_post(port, '/api/stop', {}, headers=json_from_elsewhere), 403, 'cross-origin'),
-            (_post(port, '/api/stop', {}, headers={**json_from_elsewhere, 'Origin': 'null'}), 403, 'origin'),
-            (_post(port, '/api/target', b'x=1', headers={'Content-Type': 'text/plain'}), 415, 'json'),
-            (_post(port, '/api/target', b'{"x": 1,'), 400, 'not JSON'),
-            (_post(port, '/api/target', [1, 2, 3, 4]), 422, 'JSON object'),
-            (_post(port, '/api/target', dict(target, x='10')), 422, "'x' must be a number"),
-            (_post(port, '/api/target', dict(target, y=True)), 422, "'y' must be a number"),
-            (_post(port, '/api/target', nan_box), 422, 'finite'),
-            (_post(port, '/api/target', dict(target, w=-5)), 422, 'positive'),
-            (_post(port, '/api/target', no_stamp), 422, 'missing: stamp'),
-            (_post(port, '/api/target', dict(target, stamp={'sec': 1, 'nanosec': 2})), 422, 'not a frame'),
-            (_post(port, '/api/target', dict(target, stamp={'sec': 1, 'nanosec': -2})), 422, 'out of range'),
-            (_post(port, '/api/target', dict(target, x=5000)), 422, 'outside the 640x360 image'),
-            (_post(port, '/api/target', target), 409, 'draw the box again'),
-            (_post(port, '/api/target', b'{"x": "' + b'9' * 100_000 + b'"}'), 413, ''),
-            (_request(port, 'GET', '/api/target'), 405, ''),
-            (_request(port, 'GET', '/etc/passwd'), 404, ''),
+            (request(port, 'GET', '/', token=None), 401, 'token required'),
+            (request(port, 'GET', '/api/status', token='wrong-token-123'), 401, 'wrong token'),
+            (post(port, '/api/stop', {}, token=None), 401, 'token required'),
+            (post(port, '/api/stop', {}, headers=json_from_elsewhere), 403, 'cross-origin'),
+            (post(port, '/api/stop', {}, headers={**json_from_elsewhere, 'Origin': 'null'}), 403, 'origin'),
+            (post(port, '/api/target', b'x=1', headers={'Content-Type': 'text/plain'}), 415, 'json'),
+            (post(port, '/api/target', b'{"x": 1,'), 400, 'not JSON'),
+            (post(port, '/api/target', [1, 2, 3, 4]), 422, 'JSON object'),
+            (post(port, '/api/target', dict(target, x='10')), 422, "'x' must be a number"),
+            (post(port, '/api/target', dict(target, y=True)), 422, "'y' must be a number"),
+            (post(port, '/api/target', nan_box), 422, 'finite'),
+            (post(port, '/api/target', dict(target, w=-5)), 422, 'positive'),
+            (post(port, '/api/target', no_stamp), 422, 'missing: stamp'),
+            (post(port, '/api/target', dict(target, stamp={'sec': 1, 'nanosec': 2})), 422, 'not a frame'),
+            (post(port, '/api/target', dict(target, stamp={'sec': 1, 'nanosec': -2})), 422, 'out of range'),
+            (post(port, '/api/target', dict(target, x=5000)), 422, 'outside the 640x360 image'),
+            (post(port, '/api/target', target), 409, 'draw the box again'),
+            (post(port, '/api/target', b'{"x": "' + b'9' * 100_000 + b'"}'), 413, ''),
+            (request(port, 'GET', '/api/target'), 405, ''),
+            (request(port, 'GET', '/etc/passwd'), 404, ''),
         ]
         for (status, answer), expected, reason in refused:
             assert status == expected and reason in answer.get('error', ''), (expected, reason, answer)
@@ -348,10 +162,10 @@ def test_malformed_and_unauthenticated_requests_are_refused_and_the_tracker_keep
 
         # Still the same target, still on it: detections of frames after the flood, on the true box.
         def on_target_after_flood(detection: Detection2D) -> bool:
-            stamp = _stamp(detection)
+            stamp = stamp_of(detection)
             truth = scene.truth.get(stamp)
             return stamp > flood_began and detection.id == first.id and truth is not None and \
-                _iou(detection_box(detection), truth) >= 0.5
+                box_iou(detection_box(detection), truth) >= 0.5
 
         def tracked_after_flood() -> bool:
             later = scene.frames_after(flood_began) > 2 * RATE_HZ
@@ -359,7 +173,7 @@ def test_malformed_and_unauthenticated_requests_are_refused_and_the_tracker_keep
         assert scene.spin_until(tracked_after_flood, 120), (scene.states[-5:], scene.detections[-1:])
         assert 'IDLE' not in scene.states[states_before:]   # nothing stopped it
         assert console_launch[3].running() and console_launch[2].running()
-        status, answer = _post(port, '/api/stop', {})
+        status, answer = post(port, '/api/stop', {})
         assert status == 200 and answer == {'ok': True, 'message': 'tracking stopped'}
         scene.wait_for_state('IDLE', 30)
     finally:
@@ -389,13 +203,13 @@ def test_compressed_frames_are_shown_and_the_trackers_own_refusal_comes_back(con
     camera = threading.Thread(target=_publish_compressed, args=(client, stop), daemon=True)
     camera.start()
     try:
-        frames = asyncio.run(_shown_frames(port, 8, token=None, with_jpeg=True))
+        frames = asyncio.run(shown_frames(port, 8, token=None, with_jpeg=True))
         for frame, jpeg in frames:
             assert (frame['width'], frame['height']) == (1280, 720)   # the page draws in the camera's pixels
             assert cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR).shape == (360, 640, 3)
         # Inside this camera's frame, outside the tracker's 640x360 one: tracker_node refuses, and says why.
-        status, answer = _post(port, '/api/target', {'x': 1000, 'y': 500, 'w': 100, 'h': 100,
-                                                     'stamp': frames[-1][0]['stamp']}, token=None)
+        status, answer = post(port, '/api/target', {'x': 1000, 'y': 500, 'w': 100, 'h': 100,
+                                                    'stamp': frames[-1][0]['stamp']}, token=None)
         assert status == 409 and answer['error'].startswith('~/init refused'), answer
         assert 'outside the 640x360 image' in answer['error'], answer
         assert 'frame not shown' in console_launch[4].output()   # the garbage frames, refused

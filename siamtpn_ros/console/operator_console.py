@@ -6,7 +6,8 @@
 
 The target goes to the tracker through its own interface: a vision_msgs/Detection2D on `<tracker>/init`
 stamped with the frame the operator drew on; stop is `<tracker>/stop`. The console learns what the
-tracker made of it from `<tracker>/timing`, `/detection`, `/state` and the warnings it logs.
+tracker made of it from `<tracker>/timing`, `/detection`, `/state` and the warnings it logs. Manual
+pan, tilt, zoom and click-to-centre go to `<controller>/manual` and `/centre` (see head_control).
 """
 import collections
 import sys
@@ -28,6 +29,7 @@ from ..common.node_runner import run_node
 from ..tracking.image_conversion import ImageConversionError
 from . import access
 from .frame_view import encode_view, frame_stamp, RecentFrames, Stamp, ViewFrame
+from .head_control import HeadControl
 from .tracker_status import FrameResult, TargetRequest, TrackerStatus
 from .web_server import ServerSettings, Unavailable, WebServer
 
@@ -42,6 +44,12 @@ DEFAULTS = {
     'max_width': (1280, 'wider frames are scaled down to this width for the page'),
     'jpeg_quality': (80, 'JPEG quality of the view (10-100)'),
     'max_image_pixels': (4096 * 4096, 'frames of more pixels are not shown (compressed: before decoding)'),
+    'controller': ('ptz_controller_node', "the PTZ controller's name, which takes the manual commands"),
+    'manual_rate_deg_s': (30.0, 'pan and tilt speed of a held key or button at zoom 1 (divided by the zoom)'),
+    'manual_zoom_rate': (0.4, 'zoom speed of a held key or button (1/s)'),
+    'pan_joint': ('pan_joint', "the head's joint names in joint_states and the manual commands"),
+    'tilt_joint': ('tilt_joint', ''),
+    'zoom_joint': ('zoom_joint', ''),
 }
 SHOWN_KEPT = 300     # frames sent to pages that a target may still be drawn on (20 s at 15 Hz)
 LIVE_TRACKER_S = 1.0  # while timing came this recently, the view waits for the tracker's result on a frame
@@ -61,8 +69,11 @@ def check_parameters(values: dict) -> List[str]:
         reasons.append('max_width must be >= 64 and jpeg_quality in 10..100')
     if values['image_reliability'] not in ('best_effort', 'reliable'):
         reasons.append("image_reliability must be 'best_effort' or 'reliable'")
-    if not values['tracker'].strip('/'):
-        reasons.append('tracker must name the tracker node')
+    if not values['tracker'].strip('/') or not values['controller'].strip('/'):
+        reasons.append('tracker and controller must name the tracker and the PTZ controller nodes')
+    if not 0 < values['manual_rate_deg_s'] <= 85 or not 0 < values['manual_zoom_rate'] <= 0.5:
+        reasons.append("manual_rate_deg_s must be in (0, 85] and manual_zoom_rate in (0, 0.5] (the "
+                       "controller's default max_rate and zoom_max_rate)")
     reason = access.check_serving(values['host'], values['token'])
     if reason:
         reasons.append(reason)
@@ -97,6 +108,10 @@ class OperatorConsole(Node):
                                  QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
         self.init_pub = self.create_publisher(Detection2D, f'{tracker}/init', 10)
         self.stop_client = self.create_client(Trigger, f'{tracker}/stop')
+        v = self.values
+        self.head = HeadControl(self, '/' + v['controller'].strip('/'),
+                                [v['pan_joint'], v['tilt_joint'], v['zoom_joint']], v['manual_rate_deg_s'],
+                                v['manual_zoom_rate'])
         self.server = WebServer(self, ServerSettings(self.values['host'], self.values['port'],
                                                      self.values['token'], self.values['max_fps']),
                                 self._warn_throttled)
@@ -167,7 +182,7 @@ class OperatorConsole(Node):
         return frames[-1]
 
     def status(self) -> dict:
-        return self.status_of_tracker.summary()
+        return dict(self.status_of_tracker.summary(), pose=self.head.pose())
 
     def shown_frame_size(self, stamp: Stamp) -> Optional[Tuple[int, int]]:
         shown = self._find_shown(stamp)
@@ -201,8 +216,21 @@ class OperatorConsole(Node):
         self.get_logger().info('stop requested')
         return self.stop_client.call_async(Trigger.Request())
 
+    def send_manual(self, push: Tuple[float, float, float]) -> None:
+        self.head.send_manual(push)
+
+    def send_centre(self, point: Tuple[float, float], stamp: Stamp) -> None:
+        shown = self._find_shown(stamp)
+        self.head.send_centre(point, stamp, shown[2] if shown else '')
+        self.get_logger().info(f'centre on ({point[0]:.0f}, {point[1]:.0f}) of the frame of '
+                               f'{stamp[0]}.{stamp[1]:09d}')
+
+    def release_manual(self) -> None:
+        self.head.release()
+
     def destroy_node(self) -> None:
         self.server.stop()
+        self.head.release()
         super().destroy_node()
 
 

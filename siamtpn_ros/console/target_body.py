@@ -6,7 +6,7 @@ JSON gives integers for whole numbers; they become Python floats here, before an
 (an int in a float64 field of an rclpy message serialises as garbage).
 """
 import math
-from typing import List, Tuple
+from typing import List, Sequence, Tuple
 
 FIELDS = ('x', 'y', 'w', 'h', 'stamp')
 
@@ -17,21 +17,27 @@ class BodyError(ValueError):
 
 def parse_target(body: object) -> Tuple[List[float], Tuple[int, int]]:
     """Return ([x, y, w, h] as floats, (sec, nanosec)); BodyError when `body` is not a target request."""
-    if not isinstance(body, dict):
-        raise BodyError(f'expected a JSON object {{x, y, w, h, stamp}}, got {type(body).__name__}')
-    unknown = sorted(set(body) - set(FIELDS))
-    missing = [name for name in FIELDS if name not in body]
-    if unknown or missing:
-        raise BodyError('fields must be exactly x, y, w, h, stamp'
-                        + (f'; unknown: {", ".join(unknown)}' if unknown else '')
-                        + (f'; missing: {", ".join(missing)}' if missing else ''))
-    box = [_number(body, name) for name in ('x', 'y', 'w', 'h')]
+    exact_fields(body, FIELDS)
+    box = [number_field(body, name) for name in ('x', 'y', 'w', 'h')]
     if box[2] <= 0 or box[3] <= 0:
         raise BodyError(f'w and h must be positive, got {box[2]:g} x {box[3]:g}')
-    return box, _stamp(body['stamp'])
+    return box, stamp_field(body['stamp'])
 
 
-def _number(body: dict, name: str) -> float:
+def exact_fields(body: object, fields: Sequence[str]) -> None:
+    """Raise BodyError unless `body` is a JSON object with exactly `fields`."""
+    if not isinstance(body, dict):
+        raise BodyError(f'expected a JSON object {{{", ".join(fields)}}}, got {json_type(body)}')
+    unknown = sorted(set(body) - set(fields))
+    missing = [name for name in fields if name not in body]
+    if unknown or missing:
+        raise BodyError(f'fields must be exactly {", ".join(fields)}'
+                        + (f'; unknown: {", ".join(unknown)}' if unknown else '')
+                        + (f'; missing: {", ".join(missing)}' if missing else ''))
+
+
+def number_field(body: dict, name: str) -> float:
+    """Return field `name` of `body` as a finite float; BodyError when it is not a finite number."""
     value = body[name]
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise BodyError(f"'{name}' must be a number, got {json_type(value)}")
@@ -41,9 +47,10 @@ def _number(body: dict, name: str) -> float:
     return number
 
 
-def _stamp(stamp: object) -> Tuple[int, int]:
+def stamp_field(stamp: object) -> Tuple[int, int]:
+    """Return a frame stamp {sec, nanosec} as (sec, nanosec); BodyError when it is not one."""
     if not isinstance(stamp, dict) or set(stamp) != {'sec', 'nanosec'}:
-        raise BodyError("'stamp' must be an object {sec, nanosec}: the stamp of the frame the box was "
+        raise BodyError("'stamp' must be an object {sec, nanosec}: the stamp of the frame it was "
                         'drawn on')
     sec, nanosec = stamp['sec'], stamp['nanosec']
     for name, value in (('sec', sec), ('nanosec', nanosec)):

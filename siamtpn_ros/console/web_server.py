@@ -1,9 +1,10 @@
 """The console's web server: aiohttp on an asyncio loop of its own, in a thread beside the ROS executor.
 
 The page at `/` (static files shipped in this package), a WebSocket `/ws` streaming the view (a JSON
-message with the frame's stamp, size and the tracker's result on it, then the JPEG), and two commands,
-`POST /api/target` and `POST /api/stop`. Each viewer gets the newest frame only: a slow browser skips
-frames, it never queues them.
+message with the frame's stamp, size and the tracker's result on it, then the JPEG), and the commands
+`POST /api/target`, `POST /api/stop`, `POST /api/manual` (a held push of pan, tilt, zoom) and
+`POST /api/centre` (a clicked pixel). Each viewer gets the newest frame only: a slow browser skips
+frames, it never queues them. A page's WebSocket closing releases any manual motion.
 """
 import asyncio
 import concurrent.futures
@@ -20,6 +21,7 @@ from ..tracking.frame_buffer import FRAMES_KEPT
 from ..tracking.tracker_parameters import check_box_in_frame, DEFAULT_MIN_SIDE
 from . import access
 from .frame_view import Stamp, ViewFrame
+from .manual_body import parse_centre, parse_manual
 from .target_body import BodyError, parse_target
 from .tracker_status import FrameResult, TargetRequest
 
@@ -59,6 +61,15 @@ class ConsoleBackend(Protocol):
     def request_stop(self):
         """Call the tracker's stop service; return its rclpy future (Unavailable when not offered)."""
 
+    def send_manual(self, push: Tuple[float, float, float]) -> None:
+        """Send a held push (pan, tilt, zoom in [-1, 1]) to the controller (Unavailable: nobody listens)."""
+
+    def send_centre(self, point: Tuple[float, float], stamp: Stamp) -> None:
+        """Ask the controller to bring `point` of the frame of `stamp` to the centre (or Unavailable)."""
+
+    def release_manual(self) -> None:
+        """Stop any manual motion (a page went away)."""
+
 
 @dataclass(frozen=True)
 class ServerSettings:
@@ -81,13 +92,16 @@ class _Viewer:
         self.ready.set()
 
     async def send_forever(self) -> None:
-        while not self.ws.closed:
-            await self.ready.wait()
-            self.ready.clear()
-            meta, jpeg = self.latest
-            await self.ws.send_str(meta)
-            if jpeg is not None:
-                await self.ws.send_bytes(jpeg)
+        try:
+            while not self.ws.closed:
+                await self.ready.wait()
+                self.ready.clear()
+                meta, jpeg = self.latest
+                await self.ws.send_str(meta)
+                if jpeg is not None:
+                    await self.ws.send_bytes(jpeg)
+        except ConnectionResetError:   # the page went away mid-frame: its reader ends the stream
+            pass
 
 
 class WebServer:
@@ -144,6 +158,8 @@ class WebServer:
         app.router.add_get('/api/status', self._status)
         app.router.add_post('/api/target', self._target)
         app.router.add_post('/api/stop', self._stop)
+        app.router.add_post('/api/manual', self._manual)
+        app.router.add_post('/api/centre', self._centre)
         for path in STATIC:
             app.router.add_get(path, self._file)
         runner = web.AppRunner(app, handle_signals=False, access_log=None)
@@ -211,6 +227,7 @@ class WebServer:
         finally:
             self._viewers.discard(viewer)
             sender.cancel()
+            self.backend.release_manual()
         return ws
 
     # --- requests ------------------------------------------------------------------------------
@@ -246,7 +263,7 @@ class WebServer:
             return _error(422, str(exc))
         size = self.backend.shown_frame_size(stamp)
         if size is None:
-            return _error(422, f'stamp {stamp[0]}.{stamp[1]:09d} is not a frame this console showed recently')
+            return _not_shown(stamp)
         # The tracker's minimum with its default settings (it refuses a smaller box itself too).
         reason = check_box_in_frame(box, *size, min_side=DEFAULT_MIN_SIDE)
         if reason:
@@ -280,6 +297,32 @@ class WebServer:
         result = future.result()
         return web.json_response({'ok': bool(result.success), 'message': result.message})
 
+    async def _manual(self, request: web.Request) -> web.Response:
+        try:
+            push = parse_manual(await _json_body(request))
+            self.backend.send_manual(push)
+        except BodyError as exc:
+            return _error(422, str(exc))
+        except Unavailable as exc:
+            return _error(503, str(exc))
+        return web.json_response({'ok': True, 'message': ''})
+
+    async def _centre(self, request: web.Request) -> web.Response:
+        try:
+            point, stamp = parse_centre(await _json_body(request))
+        except BodyError as exc:
+            return _error(422, str(exc))
+        size = self.backend.shown_frame_size(stamp)
+        if size is None:
+            return _not_shown(stamp)
+        if not (0 <= point[0] <= size[0] and 0 <= point[1] <= size[1]):
+            return _error(422, f'point ({point[0]:g}, {point[1]:g}) is outside the {size[0]}x{size[1]} frame')
+        try:
+            self.backend.send_centre(point, stamp)
+        except Unavailable as exc:
+            return _error(503, str(exc))
+        return web.json_response({'ok': True, 'message': 'centring'})
+
 
 async def _json_body(request: web.Request) -> object:
     if request.content_type != 'application/json':
@@ -299,6 +342,10 @@ async def _until(condition: Callable[[], bool], timeout: float) -> bool:
             return False
         await asyncio.sleep(0.02)
     return True
+
+
+def _not_shown(stamp: Stamp) -> web.Response:
+    return _error(422, f'stamp {stamp[0]}.{stamp[1]:09d} is not a frame this console showed recently')
 
 
 def _error(status: int, reason: str) -> web.Response:

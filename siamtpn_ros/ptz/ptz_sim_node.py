@@ -110,7 +110,9 @@ class PtzSimNode(Node):
         # Reliable with a deep history: an evaluator that lags a few seconds behind still gets every
         # frame's truth (with 10, a subscriber stalled for 0.7 s at 15 Hz lost frames).
         self.truth_pub = self.create_publisher(Detection2D, 'groundtruth', 100)
-        self.create_subscription(JointState, 'cmd', self._on_command, 10)
+        # Only the newest velocity command counts: with a deeper queue a simulator busy rendering (one
+        # message per subscription between frames) worked through a second of stale commands after a stop.
+        self.create_subscription(JointState, 'cmd', self._on_command, 1)
         self.create_service(Trigger, '~/play', self._on_play)
         self.create_timer(1.0 / v['rate_hz'], self._step)
         self.get_logger().info(f'simulating {v["width"]}x{v["height"]} at {v["rate_hz"]} Hz, '

@@ -1,4 +1,5 @@
-// The operator console's page: the live view with the tracker's box, a dragged box sets the target.
+// The operator console's page: the live view with the tracker's box, a dragged box sets the target,
+// a click turns the head to that point, held keys and buttons pan, tilt and zoom.
 'use strict';
 (() => {
   const view = document.getElementById('view');
@@ -6,14 +7,25 @@
   const ctx = view.getContext('2d');
   const text = (id, value) => { document.getElementById(id).textContent = value; };
   const COLOURS = { TRACKING: '#2ee66b', UNCERTAIN: '#ffd400', LOST: '#ff5252' };
-  const MIN_SIDE = 4;  // frame pixels: a smaller drag is a click, not a box
+  const MIN_SIDE = 4;  // frame pixels: a smaller box is not sent
+  const CLICK_PX = 5;  // screen pixels: a press that moves less is a click (click-to-centre)
+  const REPEAT_MS = 100;   // a held push is sent again this often: the controller drops it after 0.3 s
+  // What each key pushes, REP 103 (pan + turns left, tilt + turns down, zoom + zooms in).
+  const PUSHES = { ArrowLeft: ['pan', 1], ArrowRight: ['pan', -1], ArrowUp: ['tilt', -1],
+                   ArrowDown: ['tilt', 1], '+': ['zoom', 1], '-': ['zoom', -1] };
+  const BUTTONS = { 'pan-left': 'ArrowLeft', 'pan-right': 'ArrowRight', 'tilt-up': 'ArrowUp',
+                    'tilt-down': 'ArrowDown', 'zoom-in': '+', 'zoom-out': '-' };
   // The token from the page's address goes with every request (the console's cookie carries it too).
   const token = new URLSearchParams(location.search).get('token');
   const auth = token ? { Authorization: `Bearer ${token}` } : {};
 
   let shown = null;    // {bitmap, meta}: the frame on the canvas
   let meta = null;     // the description of the JPEG that comes next
-  let drag = null;     // {x0, y0, x1, y1, frame}: while the operator draws, the view stays on that frame
+  let drag = null;     // {x0, y0, x1, y1, frame, cx, cy}: while the operator draws, the view stays on that frame
+  const held = new Map();   // what is held now (a key's code, a button's id) -> its push [axis, sign]
+  let repeat = null;    // the timer sending the held push again
+  let sending = false;  // one head request at a time, in order: a release never overtakes a push or a click
+  const outbox = [];    // [path, body] to send; a push waiting there is replaced by a newer push
   let frames = 0;
 
   function fit() {
@@ -67,7 +79,14 @@
     if (drag) box(dragBox(), '#4fc3f7', true);
   }
 
+  function showPose(pose) {
+    text('pose', pose ? `pan ${pose.pan_deg.toFixed(1)}° tilt ${pose.tilt_deg.toFixed(1)}° `
+                        + `zoom ${pose.zoom.toFixed(2)}×` : '–');
+    window.consolePose = pose;   // for whoever checks the page
+  }
+
   function showStatus(status) {
+    showPose(status.pose);
     const state = document.getElementById('state');
     state.textContent = status.tracker_seen ? status.state : 'NO TRACKER';
     state.className = `state ${status.state}`;
@@ -98,10 +117,10 @@
     message.className = refused ? 'refused' : '';
   }
 
-  async function post(path, body) {
+  async function post(path, body, keepalive = false) {
     try {
       const headers = { 'Content-Type': 'application/json', ...auth };
-      const response = await fetch(path, { method: 'POST', headers, body: JSON.stringify(body) });
+      const response = await fetch(path, { method: 'POST', headers, body: JSON.stringify(body), keepalive });
       const answer = await response.json().catch(() => ({}));
       return { ok: response.ok, words: answer.message || answer.error || response.statusText };
     } catch (error) {
@@ -120,6 +139,64 @@
   async function stopTracking() {
     const answer = await post('api/stop', {});
     say(answer.ok ? answer.words : `stop failed: ${answer.words}`, !answer.ok);
+  }
+
+  // --- manual pan, tilt and zoom: sent while held, released on let-go, hidden page or lost focus ----------
+  function currentPush() {
+    const push = { pan: 0, tilt: 0, zoom: 0 };
+    for (const [axis, sign] of held.values()) push[axis] = Math.max(-1, Math.min(1, push[axis] + sign));
+    return push;
+  }
+
+  async function send(path, body) {
+    const last = outbox[outbox.length - 1];
+    if (path === 'api/manual' && last && last[0] === path) last[1] = body;
+    else outbox.push([path, body]);
+    if (sending) return;
+    sending = true;
+    while (outbox.length) {
+      const [to, what] = outbox.shift();
+      const answer = await post(to, what);
+      if (to === 'api/centre') say(answer.ok ? answer.words : `click-to-centre refused: ${answer.words}`, !answer.ok);
+      else if (!answer.ok) say(`manual control refused: ${answer.words}`, true);
+    }
+    sending = false;
+  }
+
+  function sendPush() {
+    send('api/manual', currentPush());
+  }
+
+  function hold(what, push) {
+    if (held.has(what)) return;
+    held.set(what, push);
+    sendPush();
+    if (!repeat) repeat = setInterval(sendPush, REPEAT_MS);
+  }
+
+  function release(what) {
+    if (!held.delete(what)) return;
+    if (!held.size) {
+      clearInterval(repeat);
+      repeat = null;
+      view.dataset.releasedAt = Date.now();   // when the operator let go, for whoever checks the page
+    }
+    sendPush();
+  }
+
+  function releaseAll(leaving) {
+    if (!held.size && !leaving) return;
+    held.clear();
+    clearInterval(repeat);
+    repeat = null;
+    document.querySelectorAll('.ptz button').forEach((b) => b.classList.remove('held'));
+    if (leaving) post('api/manual', { pan: 0, tilt: 0, zoom: 0 }, true);   // may outlive the page
+    else sendPush();
+  }
+
+  function centreOn(x, y, stamp) {
+    view.dataset.centred = `${x.toFixed(1)},${y.toFixed(1)}`;   // for whoever checks the page
+    send('api/centre', { x, y, stamp });
   }
 
   function connect() {
@@ -145,6 +222,7 @@
     };
     ws.onopen = () => say('', false);
     ws.onclose = () => {
+      releaseAll(false);   // the console has released the head: a held key must be pressed again
       document.getElementById('state').textContent = 'DISCONNECTED';
       say('connection to the console lost: retrying', true);
       setTimeout(connect, 1000);
@@ -154,7 +232,7 @@
   view.addEventListener('pointerdown', (event) => {
     if (event.button !== 0 || !shown) return;
     const [x, y] = framePoint(event);
-    drag = { x0: x, y0: y, x1: x, y1: y, frame: shown.meta };
+    drag = { x0: x, y0: y, x1: x, y1: y, frame: shown.meta, cx: event.clientX, cy: event.clientY };
     view.setPointerCapture(event.pointerId);
     event.preventDefault();
   });
@@ -168,18 +246,47 @@
     [drag.x1, drag.y1] = framePoint(event);
     const b = dragBox();
     const stamp = drag.frame.stamp;
+    const click = Math.hypot(event.clientX - drag.cx, event.clientY - drag.cy) < CLICK_PX;
+    const [x, y] = [drag.x0, drag.y0];
     drag = null;
     draw();
-    if (b[2] >= MIN_SIDE && b[3] >= MIN_SIDE) setTarget(b, stamp);
+    if (click) centreOn(x, y, stamp);
+    else if (b[2] >= MIN_SIDE && b[3] >= MIN_SIDE) setTarget(b, stamp);
   });
   view.addEventListener('pointercancel', () => { drag = null; draw(); });
   document.getElementById('stop').addEventListener('click', stopTracking);
   document.addEventListener('keydown', (event) => {
+    if (PUSHES[event.key]) {
+      event.preventDefault();
+      // By code: Shift+= gives '+' on the way down and may give '=' on the way up.
+      if (!event.repeat) hold(event.code || event.key, PUSHES[event.key]);
+      return;
+    }
     if (event.key !== 'Escape') return;
     drag = null;
     draw();
     stopTracking();
   });
+  document.addEventListener('keyup', (event) => release(event.code || event.key));
+  for (const [id, key] of Object.entries(BUTTONS)) {
+    const button = document.getElementById(id);
+    button.addEventListener('pointerdown', (event) => {
+      button.setPointerCapture(event.pointerId);
+      button.classList.add('held');
+      hold(id, PUSHES[key]);
+      event.preventDefault();
+    });
+    for (const end of ['pointerup', 'pointercancel', 'lostpointercapture']) {
+      button.addEventListener(end, () => {
+        button.classList.remove('held');
+        release(id);
+      });
+    }
+    button.addEventListener('contextmenu', (event) => event.preventDefault());   // a long touch
+  }
+  window.addEventListener('blur', () => releaseAll(false));
+  document.addEventListener('visibilitychange', () => { if (document.hidden) releaseAll(false); });
+  window.addEventListener('pagehide', () => releaseAll(true));
   window.addEventListener('resize', fit);
   fit();
   connect();
