@@ -26,6 +26,7 @@ from conftest import ROOT, SEQUENCES, VENV, require
 ROS2 = VENV / 'bin' / 'ros2'
 VENDOR = ROOT.parent / 'shared' / 'vendor' / 'ros2-jazzy'
 HELPERS = pathlib.Path(__file__).parent / 'helpers'
+STALE_DETECTION_S = 5.0  # the MAVLink test's timeout_s for ptz_controller_node (see there)
 
 
 DOCUMENTS = [ROOT / 'README.md'] + sorted((ROOT / 'docs').rglob('*.md'))
@@ -273,10 +274,20 @@ def test_ros2_launch_with_the_mavlink_bridge_drives_a_vehicle_and_releases_it(cl
         command = readme_command('ros2 launch siamtpn_ros ptz_sim.launch.py bridge:=mavlink')
         launch = cli.start(command.replace('127.0.0.1:14555', f'127.0.0.1:{vehicle.port}'), 'launch')
         assert vehicle.wait_for(lambda: bool(vehicle.commands(configure)), 90), launch.log_path.read_text()
+        # The controller never acts on a detection older than its timeout_s (0.5 s). Beside a training
+        # run (load 8-13 on 2 cores) the tracker's detections arrive 0.8-2.3 s after their image, and
+        # the head rightly stays still, before 728e9e1 as after it. This test is of the bridge (control
+        # taken, the controller's rates sent, the pose mirrored, control released), not of the loop's
+        # latency (test_ptz_closed_loop's): the controller is told to act on older detections.
+        relaxed = cli.until(f'ros2 param set /ptz_controller_node timeout_s {STALE_DETECTION_S}',
+                            lambda r: 'Set parameter successful' in r.stdout, timeout=60)
+        assert 'Set parameter successful' in relaxed.stdout, relaxed.stdout + relaxed.stderr
         _pick_until_tracked(cli, launch)
         moving = lambda: any(m.pitch_rate or m.yaw_rate  # noqa: E731
                              for m in vehicle.messages('GIMBAL_MANAGER_SET_PITCHYAW'))
-        assert vehicle.wait_for(moving, 30), launch.log_path.read_text()[-3000:]
+        assert vehicle.wait_for(moving, 30), (
+            'no GIMBAL_MANAGER_SET_PITCHYAW with a rate in 30 s after the tracker took the target:\n'
+            + launch.log_path.read_text()[-3000:])
         pose = cli.until('ros2 topic echo --once /mavlink_gimbal_bridge/joint_states',
                          lambda r: r.returncode == 0 and 'pan_joint' in r.stdout, timeout=30)
         assert _echoed(pose.stdout)['position'] == pytest.approx([-0.4, 0.3], abs=1e-5)  # the vehicle's
