@@ -13,6 +13,7 @@ Each model runs at its size: by default the shipped model at its own and, where 
 official-format checkpoint (the paper's network size, random weights: speed only) at 320 px.
 
     taskset -c 0 .venv/bin/python scripts/benchmark_backends.py [--models LABEL=CKPT:SIZE ...] [--threads 1 2]
+        [--configs torch:fp32 openvino:fp32 avx2:fp32 ...]
 """
 import argparse
 import os
@@ -42,7 +43,7 @@ OFFICIAL = SHARED / 'reference' / 'official_siamtpn' / 'SiamTPN_ep0100.pth.tar'
 CONFIGS = [('torch', 'fp32', 'official'), ('onnxruntime', 'fp32', 'official'),
            ('onnxruntime', 'int8', 'official'), ('openvino', 'fp32', 'official'),
            ('openvino', 'bf16', 'official'), ('openvino', 'int8', 'official'), ('openvino', 'int8', 'warp'),
-           ('amx', 'bf16', 'official'), ('amx', 'bf16', 'warp')]
+           ('amx', 'bf16', 'official'), ('amx', 'bf16', 'warp'), ('avx2', 'fp32', 'official')]
 
 
 def load_frames(per_sequence: int) -> List[Tuple[np.ndarray, List]]:
@@ -150,21 +151,25 @@ def parse_model(spec: str) -> Tuple[str, str, int]:
     return label or pathlib.Path(path).name.split('.')[0], path, int(size)
 
 
-def configs() -> list:
-    """CONFIGS; with oneDNN capped (ONEDNN_MAX_CPU_ISA, to emulate an older CPU) only those it caps.
+def configs(chosen: Optional[List[str]] = None) -> list:
+    """CONFIGS (those `chosen` as 'backend:precision', if given); with oneDNN capped only those it caps.
 
-    The cap reaches OpenVINO's and torch's oneDNN kernels; ONNX Runtime's MLAS, our AMX kernel and
-    OpenVINO's bf16 choice (taken from the real CPU) ignore it, so their figures would be the real CPU's.
+    The cap (ONEDNN_MAX_CPU_ISA, to emulate an older CPU) reaches OpenVINO's and torch's oneDNN kernels;
+    ONNX Runtime's MLAS, our AMX kernel and OpenVINO's bf16 choice (taken from the real CPU) ignore it,
+    so their figures would be the real CPU's. The avx2 backend stays: its kernel is AVX2 code anyway and
+    its OpenVINO part is capped.
     """
+    listed = [c for c in CONFIGS if chosen is None or f'{c[0]}:{c[1]}' in chosen]
     if not os.environ.get('ONEDNN_MAX_CPU_ISA'):
-        return CONFIGS
-    return [c for c in CONFIGS if c[0] in ('torch', 'openvino') and c[1] != 'bf16']
+        return listed
+    return [c for c in listed if c[0] in ('torch', 'openvino', 'avx2') and c[1] != 'bf16']
 
 
-def candidates_for(path: str, size: int, threads: int, label: str, nanotrack_dir: str) -> list:
+def candidates_for(path: str, size: int, threads: int, label: str, nanotrack_dir: str,
+                   chosen: Optional[List[str]] = None) -> list:
     """Every configuration that builds here (and NanoTrack v2 where its files are), others reported."""
     out = []
-    for backend, precision, crop in configs():
+    for backend, precision, crop in configs(chosen):
         try:
             out.append(Candidate(path, backend, precision, crop, size, threads))
         except Exception as exc:  # a backend missing here is reported, not fatal
@@ -203,6 +208,8 @@ def main() -> int:
     parser.add_argument('--threads', type=int, nargs='+', default=[1])
     parser.add_argument('--frames', type=int, default=40, help='frames per sequence')
     parser.add_argument('--nanotrack-dir', default=str(SHARED / 'peers' / 'nanotrack_v2'))
+    parser.add_argument('--configs', nargs='+', metavar='BACKEND:PRECISION',
+                        help='only these (torch:fp32 first: the reference); default: all')
     args = parser.parse_args()
     cv2.setNumThreads(1)
     data = load_frames(args.frames)
@@ -212,7 +219,7 @@ def main() -> int:
           f'{"FPS":>6} {"x ref":>6} {"mean IoU":>8} {"IoU>=.95":>8} {"max score err":>13}')
     for label, path, size in (parse_model(spec) for spec in args.models):
         for threads in args.threads:
-            candidates = candidates_for(path, size, threads, label, args.nanotrack_dir)
+            candidates = candidates_for(path, size, threads, label, args.nanotrack_dir, args.configs)
             run(candidates, data)
             print_rows(label, size or candidates[0].tracker.config.search_size, threads, candidates)
     return 0

@@ -14,10 +14,11 @@ from siamtpn_core.backends.export import exported_graphs
 from siamtpn_core.checkpoint import DEFAULT_MODEL
 from siamtpn_core.evaluation.metrics import iou
 from siamtpn_core.kernels.amx_neck import amx_available
+from siamtpn_core.kernels.avx2_neck import avx2_available
 from siamtpn_core.synthetic import ProceduralSequence
 from siamtpn_core.tracker import class_scores
 
-FP32_BACKENDS = [('onnxruntime', 'fp32'), ('openvino', 'fp32')]
+FP32_BACKENDS = [('onnxruntime', 'fp32'), ('openvino', 'fp32'), ('avx2', 'fp32')]
 
 
 @pytest.fixture(autouse=True)
@@ -31,7 +32,7 @@ def reference_model(reference_checkpoint):
 
 
 def _needs(backend: str) -> None:
-    pytest.importorskip({'onnxruntime': 'onnxruntime', 'openvino': 'openvino'}[backend])
+    pytest.importorskip({'onnxruntime': 'onnxruntime', 'openvino': 'openvino', 'avx2': 'openvino'}[backend])
 
 
 @pytest.mark.parametrize('backend, precision', FP32_BACKENDS)
@@ -39,7 +40,8 @@ def test_fp32_backends_match_official_network_outputs(reference_dir, reference_m
     _needs(backend)
     ref = np.load(reference_dir / 'network_io.npz')
     engine = create_backend(backend, reference_model, precision, 80, 320, threads=1)
-    assert engine.precision == 'fp32'
+    ran = 'openvino' if backend == 'avx2' and not avx2_available() else backend  # it says so in a warning
+    assert (engine.name, engine.precision) == (ran, 'fp32')
     engine.set_template(ref['template_crop_rgb'])
     cls, box = engine.search(ref['search_crop_rgb'])
     np.testing.assert_allclose(cls, ref['cls_logits'], atol=1e-4)

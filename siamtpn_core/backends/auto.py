@@ -27,6 +27,9 @@ class CpuKind:
 FLOAT_ORDER: Tuple[Choice, ...] = (('amx', 'bf16'), ('openvino', 'bf16'), ('openvino', 'fp32'),
                                    ('torch', 'fp32'))
 # No AVX2-only x86 CPU has bf16 (it comes with AVX-512 or AMX), so that kind lists fp32 alone.
+# 'avx2' (the fused fp32 neck) is in no order: with oneDNN capped at AVX2 on the Xeon it ran level with
+# openvino fp32 (official size, 320 px, one core: 65.2 against 65.4 ms of CPU a step), and on the Xeon's
+# own AVX-512 slower (61.8 against 43.7); docs/speed_avx2_profile.md. It stays a backend to ask for.
 AVX2_ORDER: Tuple[Choice, ...] = (('openvino', 'fp32'), ('onnxruntime', 'fp32'), ('torch', 'fp32'))
 
 # The default model at its 256 px, one core, `Tracker.track()` per frame (scripts/benchmark_backends.py).

@@ -129,6 +129,7 @@ static inline void multiply_tile(const float *a, int lda, const float *panel, in
     __m256 c30 = c00, c31 = c00, c40 = c00, c41 = c00, c50 = c00, c51 = c00;
     const float *a0 = a, *a1 = a + lda, *a2 = a + 2 * lda, *a3 = a + 3 * lda, *a4 = a + 4 * lda,
                 *a5 = a + 5 * lda;
+#pragma GCC unroll 4
     for (int p = 0; p < k; p++, panel += PANEL) {
         const __m256 b0 = _mm256_loadu_ps(panel), b1 = _mm256_loadu_ps(panel + 8);
         __m256 x;
