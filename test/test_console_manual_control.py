@@ -18,8 +18,8 @@ from std_msgs.msg import String
 import launch_helpers  # first: it skips the module where launch_pytest is not installed
 import launch_pytest
 from browser_harness import chromium_or_skip
-from console_harness import (console_address, drag_on_target, LATCHED, post, RELIABLE, Scene, TOKEN,
-                             view_frames, wait_page)
+from console_harness import (console_address, drag_on_target, LATCHED, post, RELIABLE, Scene, shown_frames,
+                             TOKEN, view_frames, wait_page)
 
 RATE_HZ = 15.0
 SPEED = math.radians(30.0)   # the console's manual_rate_deg_s at zoom 1
@@ -80,9 +80,10 @@ class Head(Scene):
         return self.poses[-1][1]
 
     def wait_still(self, timeout: float = 20.0) -> JointState:
-        """Wait for the head to be at rest (every rate under STOPPED); return its pose."""
+        """Wait for the head to be at rest and commanded to (every rate under STOPPED); return its pose."""
         def still() -> bool:
-            commanded = self.commands and any(self.commands[-1][1].velocity)
+            commanded = any(messages and any(messages[-1].velocity)
+                            for messages in ([c for _, c in self.commands[-1:]], self.manual[-1:]))
             return len(self.poses) > 2 and not commanded and \
                 all(abs(v) < STOPPED / 5 for v in self.poses[-1][1].velocity)
         assert self.spin_until(still, timeout), f'the head keeps moving: {self.pose().velocity}'
@@ -266,4 +267,35 @@ def test_a_dropped_connection_mid_press_stops_the_head(page) -> None:
     finally:
         driver.execute_cdp_cmd('Network.emulateNetworkConditions', {
             'offline': False, 'latency': 0, 'downloadThroughput': -1, 'uploadThroughput': -1})
-        ActionChains(driver).key_up(Keys.ARROW_LEFT).perform()
+        ActionChains(driver).key_up(Keys.ARROW_LEFT).perform()   # (the key still held moves the head again)
+        head.wait_still()
+
+
+def test_malformed_out_of_range_and_unauthenticated_manual_commands_are_refused_never_reaching_the_head(page):
+    _, head, port = page
+    head.wait_still()
+    published = len(head.manual)
+    from_elsewhere = {'Content-Type': 'application/json', 'Origin': 'http://elsewhere.example'}
+    refused = [
+        (post(port, '/api/manual', {'pan': 1, 'tilt': 0, 'zoom': 0}, token=None), 401, 'token required'),
+        (post(port, '/api/manual', {'pan': 1, 'tilt': 0, 'zoom': 0}, headers=from_elsewhere), 403, 'origin'),
+        (post(port, '/api/manual', b'pan=1', headers={'Content-Type': 'text/plain'}), 415, 'json'),
+        (post(port, '/api/manual', b'{"pan": 1,'), 400, 'not JSON'),
+        (post(port, '/api/manual', {'pan': 1.5, 'tilt': 0, 'zoom': 0}), 422, 'in [-1, 1]'),
+        (post(port, '/api/manual', {'pan': 0, 'tilt': -2, 'zoom': 0}), 422, 'in [-1, 1]'),
+        (post(port, '/api/manual', {'pan': '1', 'tilt': 0, 'zoom': 0}), 422, "'pan' must be a number"),
+        (post(port, '/api/manual', b'{"pan": NaN, "tilt": 0, "zoom": 0}'), 422, 'finite'),
+        (post(port, '/api/manual', {'pan': 1, 'tilt': 0}), 422, 'missing: zoom'),
+        (post(port, '/api/manual', {'pan': 1, 'tilt': 0, 'zoom': 0, 'speed': 9}), 422, 'unknown: speed'),
+        (post(port, '/api/centre', {'x': 1, 'y': 1, 'stamp': {'sec': 1, 'nanosec': 0}}), 422, 'not a frame'),
+        (post(port, '/api/centre', {'x': 100, 'y': 100}), 422, 'missing: stamp'),
+    ]
+    for (status, answer), expected, reason in refused:
+        assert status == expected and reason in answer.get('error', ''), (expected, reason, answer)
+    shown = asyncio.run(shown_frames(port, 1))[-1]['stamp']   # a frame the console showed; outside it
+    status, answer = post(port, '/api/centre', {'x': 5000, 'y': 100, 'stamp': shown})
+    assert status == 422 and 'outside the 640x360 frame' in answer['error'], answer
+    head.spin_for(0.5)   # anything that did get through would be on ~/manual by now
+    # (A zero may come: the view's WebSocket above closing releases the head.)
+    assert not [m for m in head.manual[published:] if any(m.velocity)], 'a refused command reached ~/manual'
+    assert all(abs(v) < STOPPED / 5 for v in head.pose().velocity), 'the head moved'
