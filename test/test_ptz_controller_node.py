@@ -32,6 +32,18 @@ def controller_launch(ros_env: dict) -> launch_helpers.LaunchFixture:
 pytestmark = pytest.mark.launch(fixture=controller_launch)
 
 
+def _still(client: Client, commands: List[JointState]) -> None:
+    """Wait until the controller is still (nothing commanded yet, or its stop: one zero command); clear.
+
+    An earlier test's commands still on their way come before that stop (one reliable writer), so
+    none of them is taken for the next test's.
+    """
+    def stopped() -> bool:
+        return not commands or not any(commands[-1].velocity)
+    assert client.spin_until(stopped, 10), f'no stop in 10 s after the last detection {commands[-1].velocity}'
+    commands.clear()
+
+
 def _connected_client(node: launch_helpers.LaunchedNode) -> Tuple[Client, Publisher, List[JointState]]:
     client = Client('ptz_test_client')
     commands = []
@@ -60,8 +72,7 @@ def test_node_exits_with_code_zero_on_sigint(controller_launch):
                                                        (640, 650, 0, 1), (640, 60, 0, -1)])
 def test_node_command_signs_follow_rep103(controller, u, v, pan_sign, tilt_sign):
     client, publisher, commands = controller
-    client.spin_for(0.6)
-    commands.clear()
+    _still(client, commands)
 
     def active() -> list:
         return [c for c in commands if any(c.velocity)]
@@ -94,8 +105,7 @@ def test_node_stops_within_timeout_then_is_silent(controller):
 
 def test_node_ignores_stale_detections(controller):
     client, publisher, commands = controller
-    client.spin_for(0.6)
-    commands.clear()
+    _still(client, commands)
     for _ in range(10):
         stale = detection_at(1100, 600, client.node)
         stale.header.stamp.sec -= 1  # a second old, timeout_s is 0.3
@@ -113,8 +123,7 @@ def test_node_at_an_end_stop_keeps_a_steady_command_when_joint_states_say_the_he
     client, publisher, commands = controller
     joints = client.node.create_publisher(JointState, '/joint_states', 10)
     try:
-        client.spin_for(0.6)
-        commands.clear()
+        _still(client, commands)
         for _ in range(80):  # 4 s at 20 Hz
             pose = JointState(name=['pan_joint', 'tilt_joint', 'zoom_joint'], position=[0.2, -0.3, 1.0])
             pose.header.stamp = client.node.get_clock().now().to_msg()

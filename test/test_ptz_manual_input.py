@@ -107,9 +107,16 @@ def operator(manual_launch, event_loop: asyncio.AbstractEventLoop) -> Iterator[O
 
 
 def _quiet(operator: Operator) -> int:
-    """Let the previous test's commands end; return the index of the next command."""
+    """Release, and wait until the head is still; return the index of the next command.
+
+    Still: nothing commanded yet, or the last command the controller's stop (one zero command).
+    An earlier test's commands still on their way come before that stop (one reliable writer).
+    """
     operator.push(0.0, 0.0, 0.0)
-    operator.spin_for(2 * TIMEOUT_S)
+
+    def still() -> bool:
+        return not operator.commands or not any(operator.commands[-1].velocity)
+    assert operator.spin_until(still, 10), f'no stop 10 s after a release: {operator.commands[-1].velocity}'
     return len(operator.commands)
 
 
@@ -209,7 +216,7 @@ def test_manual_input_while_tracking_stops_the_tracker_first(operator, manual_la
     try:
         state.publish(String(data='TRACKING'))
         assert operator.spin_until(lambda: state.get_subscription_count() > 0, 30)
-        operator.spin_for(0.3)   # the latched state reaches the controller
+        assert state.wait_for_all_acked(_duration(10)), 'the controller never acknowledged the TRACKING state'
         operator.hold(1.5)
         assert calls, f'the tracker was never stopped:\n{manual_launch[1].output()[-1500:]}'
         moving = operator.moving(first)

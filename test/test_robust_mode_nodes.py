@@ -100,10 +100,14 @@ def test_the_state_changes_are_published_and_boxes_equal_the_core_robust_tracker
         assert timing['lost_frames'] == '0'  # lockstep on a reliable topic: nothing lost in transport
         if expected.state.value == 'TRACKING':
             assert robust_node.last_box() == expected_centre_size(expected.box_xywh)
-    robust_node.client.spin_for(0.3)
-    changes = [s for i, s in enumerate(robust_node.states) if i == 0 or s != robust_node.states[i - 1]]
-    assert 'LOST' in changes and changes[-1] == 'TRACKING'
-    assert changes.index('LOST') < len(changes) - 1  # found again after it was lost
+
+    def changes() -> List[str]:
+        return [s for i, s in enumerate(robust_node.states) if i == 0 or s != robust_node.states[i - 1]]
+
+    def found_again() -> bool:  # lost, then found again, and the last frame's state reached ~/state
+        seen = changes()
+        return 'LOST' in seen and seen[-1] == 'TRACKING' and seen.index('LOST') < len(seen) - 1
+    assert robust_node.client.spin_until(found_again, 30), f'~/state {changes()}: LOST then TRACKING expected'
 
 
 def test_the_head_motion_moves_the_search_as_the_core_tracker_with_the_same_views(robust_node):

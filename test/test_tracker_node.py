@@ -1,6 +1,7 @@
 """tracker_node launched once for the module (launch_pytest), driven over DDS: boxes equal siamtpn_core's."""
 import asyncio
 import pathlib
+import re
 import time
 from typing import Iterator
 
@@ -19,6 +20,7 @@ from siamtpn_core import Tracker
 from tracker_harness import as_rgb_seen_by_node, encode, expected_centre_size
 
 FRAMES, BOXES = moving_square_sequence(8)
+TARGET_SET = r'target \d+ set: '  # what tracker_node logs when it takes a target
 
 
 @launch_pytest.fixture(scope='module')
@@ -149,9 +151,13 @@ def test_init_topic_with_older_stamp_initialises_on_that_frame(shared_node, proj
     x, y, w, h = BOXES[1]
     init.bbox.center.position.x, init.bbox.center.position.y = x + w / 2, y + h / 2
     init.bbox.size_x, init.bbox.size_y = w, h
+    taken = len(re.findall(TARGET_SET, node.launched.output()))
     node.init_pub.publish(init)
     assert node.init_pub.wait_for_all_acked(Duration(seconds=10))
-    node.client.spin_for(1.0)  # the node's reader has it; its callback queues the target
+    # The node's reader has it; the frame goes once the node says it took the target (its callback
+    # may run late on a loaded machine, and a frame before it would be tracked on the old target).
+    assert node.client.spin_until(lambda: len(re.findall(TARGET_SET, node.launched.output())) > taken, 30), (
+        f'no "target N set" in 30 s after ~/init was acknowledged:\n{node.launched.output()[-2000:]}')
     node.publish(encode(FRAMES[4], 'rgb8'))
     core = Tracker.from_checkpoint(str(project_checkpoint), score_threshold=0.0)
     core.init(FRAMES[1], BOXES[1])

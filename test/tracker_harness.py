@@ -103,29 +103,46 @@ class TrackerClient:
         self._warm_up()
 
     def _warm_up(self) -> None:
-        """Publish blank frames until one is answered, so discovery is complete both ways."""
+        """Publish blank frames until one is answered (discovery complete both ways), then drain them.
+
+        The blanks are unstamped (never judged stale) and told apart by their frame_id, which each
+        timing repeats. Blanks sent before the first answer may still be answered after it: one last
+        blank is sent and its own timing awaited. The node answers its frames in order, so no blank's
+        timing can come after that one's, and the tests start from an empty `timings`.
+        """
         blank = np.zeros((64, 64, 3), np.uint8)
         msg = encode(blank, 'rgb8')
         if self.compressed_pub.get_subscription_count() > 0:
             msg = CompressedImage(format='png', data=cv2.imencode('.png', blank)[1].tobytes())
         publisher = self.compressed_pub if isinstance(msg, CompressedImage) else self.image_pub
-        for _ in range(60):
+        for attempt in range(60):
+            msg.header.frame_id = f'warm-up {attempt}'
             publisher.publish(msg)
             if self.client.spin_until(lambda: len(self.timings) > 0, 0.5):
                 break
         assert self.timings, f'tracker_node never answered a frame:\n{self.close()}'
-        self.client.spin_for(0.3)
+        msg.header.frame_id = 'warm-up last'
+        publisher.publish(msg)
+        last = self.client.spin_until(lambda: self.timings[-1].header.frame_id == msg.header.frame_id, 30)
+        assert last, f'tracker_node did not answer the last warm-up frame in 30 s:\n{self.close()}'
         self.timings.clear()
 
     def publish(self, msg, wait_timing: bool = True, stamp: Optional[Tuple[int, int]] = None) -> dict:
-        """Publish one frame stamped `stamp` (sec, nanosec; default now); wait for its timing if tracking."""
+        """Publish one frame stamped `stamp` (sec, nanosec; default now); wait for its timing if tracking.
+
+        The timing returned is this frame's own (its header's stamp and frame_id are the frame's).
+        """
         self.stamp = stamp or divmod(time.time_ns(), 1_000_000_000)
         (msg.header.stamp.sec, msg.header.stamp.nanosec), msg.header.frame_id = self.stamp, 'camera'
         count = len(self.timings)
         (self.compressed_pub if isinstance(msg, CompressedImage) else self.image_pub).publish(msg)
         if wait_timing:
-            assert self.client.spin_until(lambda: len(self.timings) > count, 30), 'no timing for frame'
-            return timing_values(self.timings[-1])
+            def own(timing: DiagnosticArray) -> bool:
+                header = timing.header
+                return (header.stamp.sec, header.stamp.nanosec) == self.stamp and header.frame_id == 'camera'
+            assert self.client.spin_until(lambda: any(map(own, self.timings[count:])), 30), (
+                f'no timing for the frame stamped {self.stamp} in 30 s')
+            return timing_values(next(filter(own, self.timings[count:])))
         self.client.spin_for(0.2)
         return {}
 
