@@ -130,12 +130,11 @@ def test_silent_controller_stops_the_head_once(controller, devices):
 def test_get_status_is_polled_into_joint_states(controller, devices):
     device, joints = devices['camera'], controller.joints['camera']
     device.position = (0.5, 0.25, 0.5)  # generic spaces: pan 90 deg right, tilt 22.5 deg up, zoom halfway
-    controller.client.spin_for(0.5)
-    count = len(joints)
-    assert controller.client.spin_until(lambda: len(joints) > count, 5)
-    last = joints[-1]
-    assert list(last.name) == ['pan_joint', 'tilt_joint', 'zoom_joint']
-    assert last.position == pytest.approx([-math.pi / 2, -math.pi / 8, 5.5])
+
+    def polled() -> bool:  # the bridge's next GetStatus poll after the move
+        return bool(joints) and joints[-1].position == pytest.approx([-math.pi / 2, -math.pi / 8, 5.5])
+    assert controller.client.spin_until(polled, 10), f'the new position was never polled: {joints[-1:]}'
+    assert list(joints[-1].name) == ['pan_joint', 'tilt_joint', 'zoom_joint']
     device.position = (-0.25, -0.5, 0.0)
     assert controller.client.spin_until(lambda: joints[-1].position[0] == pytest.approx(math.pi / 4), 5)
     assert joints[-1].position == pytest.approx([math.pi / 4, math.pi / 4, 1.0])
