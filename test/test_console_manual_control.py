@@ -127,6 +127,29 @@ class Head(Scene):
         wait_page(driver, lambda: view.get_attribute('data-released-at') != before, 10, 'no release seen')
         return int(view.get_attribute('data-released-at')) / 1000.0
 
+    def go_home(self, driver, tolerance_deg: float = 2.0) -> JointState:
+        """Turn the head back to pan 0, tilt 0, zoom 1 with the page's keys; return its pose.
+
+        The tests share one launch and turn the head: by a later test the target, which sweeps around
+        the home direction, may be out of view. Each hold is timed by the measured offset (rate 30 deg/s
+        divided by the zoom), then the head is left to stop and measured again.
+        """
+        from selenium.webdriver.common.keys import Keys
+        tolerance = math.radians(tolerance_deg)
+        for _ in range(12):
+            pan, tilt, zoom = self.wait_still().position[:3]
+            if zoom > 1.05:
+                self.hold(driver, '-', min(1.0, (zoom - 1.0) / 0.4))
+            elif abs(pan) > tolerance:
+                self.hold(driver, Keys.ARROW_RIGHT if pan > 0 else Keys.ARROW_LEFT,
+                          min(1.0, 0.8 * abs(pan) * zoom / SPEED))
+            elif abs(tilt) > tolerance:
+                self.hold(driver, Keys.ARROW_DOWN if tilt < 0 else Keys.ARROW_UP,
+                          min(1.0, 0.8 * abs(tilt) * zoom / SPEED))
+            else:
+                return self.pose()
+        raise AssertionError(f'the head did not come home: pan, tilt, zoom {self.pose().position[:3]}')
+
 
 def _seconds(msg) -> float:
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
@@ -227,6 +250,7 @@ def test_manual_input_while_tracking_returns_the_tracker_to_idle_first(page) -> 
     driver, head, _ = page
     from selenium.webdriver.common.keys import Keys
     head.wait_for_state('IDLE')
+    head.go_home(driver)   # the tests before turned and zoomed the head: bring the target back into view
     drag_on_target(driver, head)
     head.wait_for_state('TRACKING', 30)
     pressed, before = time.monotonic(), head.pose().position[0]
