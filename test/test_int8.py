@@ -183,7 +183,8 @@ def test_int8_without_nncf_names_the_packages(project_checkpoint, monkeypatch, t
 
 @pytest.mark.parametrize('flags, machine, kind', [
     ({'avx2', 'avx512f', 'avx512_vnni', 'amx_tile', 'amx_bf16', 'amx_int8'}, 'x86_64', 'x86-amx'),
-    ({'avx2', 'avx512f', 'avx512_vnni'}, 'x86_64', 'x86-avx512'),
+    ({'avx2', 'avx512f', 'avx512_vnni', 'avx512_bf16'}, 'x86_64', 'x86-avx512'),
+    ({'avx2', 'avx512f', 'avx512_vnni'}, 'x86_64', 'x86-avx512-vnni'),
     ({'avx2', 'fma'}, 'x86_64', 'x86-avx2'),
     ({'sse4_2'}, 'x86_64', 'other'),
     (set(), 'aarch64', 'other')])
@@ -215,6 +216,16 @@ def test_auto_takes_the_first_entry_of_this_cpu_kinds_order(project_checkpoint):
         chosen = auto.fastest_precision('openvino', kind)
         runs = create_backend('openvino', model, 'auto', 80, 192).precision
         assert runs == chosen or (chosen, runs) == ('bf16', 'fp32')    # bf16 runs fp32 where the CPU lacks it
+
+
+def test_auto_never_runs_bf16_where_the_cpu_has_no_bf16_instructions(project_checkpoint):
+    """OpenVINO emulates bf16 on AVX-512 without avx512_bf16 (15x slower than fp32 on an Intel Xeon)."""
+    _needs('openvino')
+    if {'avx512_bf16', 'amx_bf16'} & auto.cpu_flags():
+        pytest.skip('this CPU has bf16 instructions')
+    model = load_model(str(project_checkpoint))
+    assert create_backend('auto', model, 'auto', 80, 192).precision != 'bf16'
+    assert create_backend('openvino', model, 'auto', 80, 192).precision != 'bf16'
 
 
 def auto_amx() -> bool:

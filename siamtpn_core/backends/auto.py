@@ -34,7 +34,8 @@ AVX2_ORDER: Tuple[Choice, ...] = (('openvino', 'fp32'), ('onnxruntime', 'fp32'),
 
 # The default model at its 256 px, one core, `Tracker.track()` per frame (scripts/benchmark_backends.py).
 # x86-amx: 2026-12-17, an Intel Xeon with AMX; x86-avx512: that Xeon with oneDNN capped
-# (ONEDNN_MAX_CPU_ISA), which reaches OpenVINO's and torch's kernels; x86-avx2: 2026-12-21, an AMD EPYC
+# (ONEDNN_MAX_CPU_ISA), which reaches OpenVINO's and torch's kernels; x86-avx512-vnni: 2026-12-23, an
+# Intel Xeon without bf16 or AMX, uncapped; x86-avx2: 2026-12-21, an AMD EPYC
 # (AVX2, no AVX-512, no VNNI). int8 was nowhere faster, so no kind lists it; `precision: int8` still
 # runs it where asked.
 KINDS = {
@@ -44,6 +45,11 @@ KINDS = {
     'x86-avx512': CpuKind('x86-avx512', FLOAT_ORDER,
                           'measured with oneDNN capped at AVX512_CORE_VNNI: openvino fp32 135 FPS, int8 94; '
                           'bf16 runs where the CPU has it, else fp32'),
+    # OpenVINO runs bf16 on AVX-512 without avx512_bf16 by emulating it, and reports bf16: one core,
+    # 2026-12-23, the default model: openvino bf16 8.7 FPS against fp32 128 (so the float order is wrong).
+    'x86-avx512-vnni': CpuKind('x86-avx512-vnni', AVX2_ORDER,
+                               'measured on an Intel Xeon (AVX-512 with VNNI, no avx512_bf16, no AMX): '
+                               'openvino fp32 128 FPS, bf16 8.7 (emulated without avx512_bf16), torch 44.8'),
     'x86-avx2': CpuKind('x86-avx2', AVX2_ORDER,
                         'measured on an AMD EPYC (AVX2, no VNNI): openvino fp32 119 FPS, int8 108, '
                         'onnxruntime fp32 110, int8 81, torch 49.5: int8 slower than fp32, no bf16'),
@@ -59,8 +65,10 @@ def cpu_kind() -> CpuKind:
         return KINDS['other']
     if {'amx_tile', 'amx_bf16', 'amx_int8'} <= flags:
         return KINDS['x86-amx']
-    if {'avx512f', 'avx512_vnni'} <= flags:
+    if {'avx512f', 'avx512_vnni', 'avx512_bf16'} <= flags:
         return KINDS['x86-avx512']
+    if {'avx512f', 'avx512_vnni'} <= flags:
+        return KINDS['x86-avx512-vnni']
     return KINDS['x86-avx2']
 
 
