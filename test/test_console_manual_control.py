@@ -65,12 +65,22 @@ class Head(Scene):
         self.camera: Optional[CameraInfo] = None
         subscribe = self.node.create_subscription
         subscribe(JointState, '/joint_states', lambda m: self.poses.append((_seconds(m), m)), RELIABLE)
-        subscribe(JointState, '/ptz_controller_node/cmd',
-                  lambda m: self.commands.append((time.monotonic(), m)), RELIABLE)
-        subscribe(JointState, '/ptz_controller_node/manual', self.manual.append, RELIABLE)
+        self.command_sub = subscribe(JointState, '/ptz_controller_node/cmd',
+                                     lambda m: self.commands.append((time.monotonic(), m)), RELIABLE)
+        self.manual_sub = subscribe(JointState, '/ptz_controller_node/manual', self.manual.append, RELIABLE)
         subscribe(String, '/tracker_node/state',
                   lambda m: self.state_changes.append((time.monotonic(), m.data)), LATCHED)
         subscribe(CameraInfo, '/camera/camera_info', lambda m: setattr(self, 'camera', m), RELIABLE)
+
+    def wait_matched(self, timeout: float = 30.0) -> None:
+        """Wait until the controller's ~/cmd and the console's manual publishers reach this test.
+
+        The controller is silent while the head is still, so a first message cannot be awaited: a stop
+        sent before the match would be missed (fresh-clone CI: 'no stop commanded', the head stopped).
+        """
+        for subscription in (self.command_sub, self.manual_sub):
+            assert self.spin_until(lambda: subscription.get_publisher_count() > 0, timeout), \
+                f'no publisher of {subscription.topic_name} matched this test within {timeout:.0f} s'
 
     def now(self) -> float:
         return self.node.get_clock().now().nanoseconds * 1e-9
@@ -161,6 +171,7 @@ def _open_page(launched: launch_helpers.LaunchedNode, profile) -> Tuple[object, 
     head = Head()
     try:
         head.wait_for_tracker()
+        head.wait_matched()
         driver.get(f'http://{host}:{port}/?token={TOKEN}')
         wait_page(driver, lambda: view_frames(driver) >= 3, 90, 'the page shows no frames')
         wait_page(driver, lambda: 'pan' in driver.find_element('id', 'pose').text, 30, 'no pose shown')
