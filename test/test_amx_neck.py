@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from neck_tokens import lateral_tokens
 from siamtpn_core import load_model, SiamTPNError
 from siamtpn_core.backends import create_backend
 from siamtpn_core.kernels import amx_neck
@@ -27,12 +28,7 @@ def _private_cache(tmp_path_factory, monkeypatch):
 
 def _lateral_tokens(model: SiamTPN, size: int):
     torch.manual_seed(1)
-    with torch.no_grad():
-        features = list(model.backbone(torch.randn(1, 3, size, size)))
-        fused = model.fpn(features)
-        maps = [conv(f) for conv, f in zip(model.fpn.bottleneck, features)]
-    tokens = [m[0].flatten(1).T.contiguous().numpy() for m in maps]
-    return tokens, [m.shape[-1] for m in maps], fused[0].flatten(1).T.numpy()
+    return lateral_tokens(model, torch.randn(1, 3, size, size))
 
 
 @needs_amx

@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from conftest import require, SEQUENCES
+from neck_tokens import lateral_tokens
 from siamtpn_core import load_model, SiamTPNError, Tracker
 from siamtpn_core.backends import create_backend
 from siamtpn_core.backends.torch_backend import normalize
@@ -28,16 +29,6 @@ def _private_cache(tmp_path_factory, monkeypatch):
     monkeypatch.setenv('SIAMTPN_CACHE', str(tmp_path_factory.getbasetemp() / 'siamtpn_cache'))
 
 
-def _lateral_tokens(model: SiamTPN, image: torch.Tensor):
-    """The lateral convs' outputs as token matrices, their sides, and the reference neck's tokens."""
-    with torch.no_grad():
-        features = list(model.backbone(image))
-        fused = model.fpn(features)
-        maps = [conv(f) for conv, f in zip(model.fpn.bottleneck, features)]
-    tokens = [m[0].flatten(1).T.contiguous().numpy() for m in maps]
-    return tokens, [m.shape[-1] for m in maps], fused[0].flatten(1).T.numpy()
-
-
 @needs_avx2
 @pytest.mark.parametrize('preset', ['official', 'demo'])
 @pytest.mark.parametrize('size', [256, 320])  # 320: 400 tokens and 100 keys, neither a multiple of 6 or 16
@@ -45,7 +36,7 @@ def test_avx2_neck_matches_the_reference_neck(preset, size):
     torch.manual_seed(0)
     model = SiamTPN(PRESETS[preset]).eval()
     torch.manual_seed(1)
-    tokens, sides, expected = _lateral_tokens(model, torch.randn(1, 3, size, size))
+    tokens, sides, expected = lateral_tokens(model, torch.randn(1, 3, size, size))
     assert tuple(sides) == model.config.pyramid_sizes(size)
     neck = avx2_neck.Avx2Neck(model.fpn, sides)
     first = neck(*tokens)
@@ -60,7 +51,7 @@ def test_avx2_neck_reproduces_the_official_neck(reference_dir, reference_checkpo
     """The official checkpoint on the official crops: the kernel's neck against the official one's output."""
     ref = np.load(reference_dir / 'network_io.npz')
     model = load_model(str(reference_checkpoint))
-    tokens, sides, _ = _lateral_tokens(model, normalize(ref[f'{branch}_crop_rgb']))
+    tokens, sides, _ = lateral_tokens(model, normalize(ref[f'{branch}_crop_rgb']))
     out = avx2_neck.Avx2Neck(model.fpn, sides)(*tokens)
     expected = ref[f'{branch}_neck'][0].reshape(out.shape[1], -1).T
     np.testing.assert_allclose(out, expected, atol=1e-4)  # what the torch reference itself meets
@@ -87,7 +78,7 @@ def test_avx2_backend_tracks_real_frames_as_the_torch_reference():
 @needs_avx2
 def test_avx2_neck_refuses_tokens_of_another_size():
     model = SiamTPN(PRESETS['demo']).eval()
-    tokens, sides, _ = _lateral_tokens(model, torch.zeros(1, 3, 256, 256))
+    tokens, sides, _ = lateral_tokens(model, torch.zeros(1, 3, 256, 256))
     neck = avx2_neck.Avx2Neck(model.fpn, sides)
     with pytest.raises(SiamTPNError, match='AVX2 neck was built for 16x16'):
         neck(tokens[0], tokens[1][:200], tokens[2])
