@@ -250,7 +250,8 @@ class PtzControllerNode(Node):
 
     def _manual_now(self) -> Optional[Rates]:
         """Return the joint rates of the operator's input in force now, or None when there is none."""
-        if self._tracker_has_target():
+        # The graph query in _tracker_has_target only when there is operator input to forward.
+        if (self.manual is None and self.centre is None) or self._tracker_has_target():
             return None
         if self.manual is not None:
             rates, stamp, arrival = self.manual
