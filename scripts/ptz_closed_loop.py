@@ -19,15 +19,14 @@ import json
 import os
 import pathlib
 import sys
-from typing import Dict, List
+from typing import Dict
 
 from siamtpn_ros.ptz.closed_loop import centring_metrics, plot_closed_loop, run_oracle_loop
 from siamtpn_ros.common.launching import isolated_ros_environment
 from siamtpn_ros.ptz.ptz_scene import CameraModel
 from siamtpn_ros.ptz.sequence_loop import (DETECTORS, plot_sequence_runs, recorded_frames, run_sequence_loop,
                                            sequence_metrics, sim_parameters)
-from siamtpn_ros.ptz.video_sources import is_bag, open_source
-from siamtpn_ros.ptz.video_world import VideoWorld
+from siamtpn_ros.ptz.video_world import windowed_worlds
 
 RUNS = {'slow': 1.0, 'fast': 2.5}
 SHARED_SEQUENCES = pathlib.Path(__file__).resolve().parent.parent.parent / 'shared' / 'data' / 'sequences'
@@ -73,41 +72,13 @@ def main() -> int:
     return 0
 
 
-def windowed_sequences(root: str, only: List[str]) -> Dict[str, VideoWorld]:
-    """Open the recordings under `root` (frame folders with ground truth, bags) large enough for the window.
-
-    Large enough: the window at zoom 1 needs no upscaling.
-    """
-    folders = sorted(p for p in pathlib.Path(root).iterdir()
-                     if (p / 'groundtruth.txt').is_file() or is_bag(str(p)))
-    worlds = {}
-    for folder in folders:
-        if only and folder.name not in only:
-            continue
-        try:
-            world = VideoWorld(open_source(str(folder)), CAMERA)
-        except ValueError as exc:  # SequenceError, or a window that does not fit the frame
-            print(f'  {folder.name}: skipped ({exc})')
-            continue
-        if world.geometry.scale(1.0) > 1.0:
-            width, height = world.source.frame_size
-            print(f'  {folder.name}: skipped, {width}x{height} is too small for a {CAMERA.width} px window '
-                  'at half its width')
-            continue
-        if world.source.box(0) is None:
-            print(f'  {folder.name}: skipped, no ground-truth box on its first frame')
-            continue
-        worlds[folder.name] = world
-    return worlds
-
-
 def run_sequences(args, env: Dict[str, str]) -> int:
     """Both detection sources on every sequence large enough; table, plots, metrics.json."""
     if not os.path.isdir(args.sequences):
         print(f'ptz_closed_loop: {args.sequences} is absent (the shared sequences live in ../shared)',
               file=sys.stderr)
         return 2
-    worlds = windowed_sequences(args.sequences, args.only or [])
+    worlds = windowed_worlds(args.sequences, args.only or [], CAMERA)
     if any('=' not in item for item in args.tracker_parameters):
         print('ptz_closed_loop: --tracker-parameters takes NAME=VALUE items', file=sys.stderr)
         return 2

@@ -21,6 +21,7 @@ from ..tracker import (box_at, class_scores, clip_box, load_parts, Tracker, Trac
                        TrackState, windowed)
 from ..validation import check_box, check_image
 from .candidates import appearance, Candidate, peak_indices, similarity
+from .decision import Decision, WeighedCandidate
 from .ego_motion import CameraView, transfer_box
 from .motion import BoxMotion
 from .quality import FrameEvidence, QualitySettings, TrackQuality
@@ -58,11 +59,11 @@ class _Memory:
     recent: Optional[np.ndarray]
     distractors: List[np.ndarray] = field(default_factory=list)
 
-    def likeness(self, signature: Optional[np.ndarray], weight: float) -> Tuple[float, float]:
-        """(similarity to the target, that similarity less `weight` x the closest look-alike's)."""
+    def likeness(self, signature: Optional[np.ndarray]) -> Tuple[float, float]:
+        """(similarity to the target, similarity to the closest remembered look-alike)."""
         own = max(similarity(self.template, signature), similarity(self.recent, signature))
         rival = max((similarity(d, signature) for d in self.distractors), default=0.0)
-        return own, own - weight * rival
+        return own, rival
 
 
 class RobustTracker(Tracker):
@@ -80,6 +81,7 @@ class RobustTracker(Tracker):
         self._schedule: Optional[RedetectionSchedule] = None
         self._confirming: Optional[Box] = None
         self._rivals: List[Candidate] = []  # this frame's look-alike peaks, remembered if it is trusted
+        self.last_decision: Optional[Decision] = None  # what the last track() weighed (diagnosis)
 
     @classmethod
     def from_checkpoint(cls, path: str, backend: str = 'torch', threads: Optional[int] = 1,
@@ -96,6 +98,7 @@ class RobustTracker(Tracker):
         self._motion = BoxMotion(self._state)
         self._quality.reset()
         self._schedule = self._confirming = None
+        self.last_decision = None
 
     def reset(self) -> None:
         """Forget the target."""
@@ -124,9 +127,13 @@ class RobustTracker(Tracker):
         prior = predicted if prior_xywh is None else check_box(prior_xywh, (height, width))
         prior = clip_box(prior, height, width, self.config.min_side)
         candidates = self._candidates(image, prior)
-        chosen, evidence = self._choose(image, candidates, predicted)
+        weighed = self._weigh(image, candidates, predicted, gated=True)
+        best, evidence = self._choose(candidates, weighed, predicted)
         state = self._quality.update(evidence, self._quality_settings())
-        return self._conclude(image, chosen, state)
+        result = self._conclude(image, candidates[best], state)
+        self.last_decision = Decision('search', tuple(predicted), tuple(weighed), best, evidence.ambiguous,
+                                      evidence.looks_right, evidence.jump, result.state)
+        return result
 
     # --- one search ------------------------------------------------------------------------
     def _candidates(self, image: np.ndarray, prior: Sequence[float]) -> List[Candidate]:
@@ -146,19 +153,29 @@ class RobustTracker(Tracker):
                                  clip_box(box, height, width, self.config.min_side)))
         return out
 
-    def _choose(self, image: np.ndarray, candidates: List[Candidate],
-                predicted: Sequence[float]) -> Tuple[Candidate, FrameEvidence]:
+    def _weigh(self, image: np.ndarray, candidates: List[Candidate], predicted: Sequence[float],
+               gated: bool) -> List[WeighedCandidate]:
+        """Each peak's motion gate, appearance and the value the choice maximises."""
         side = math.sqrt(predicted[2] * predicted[3])
-        values, own = [], []
+        out = []
         for candidate in candidates:
-            gate = self._gate(candidate.box_xywh, predicted, side)
+            gate = self._gate(candidate.box_xywh, predicted, side) if gated else 1.0
             if self.robust.distractors:
-                similar, likeness = self._memory.likeness(appearance(image, candidate.box_xywh),
-                                                          self.robust.distractor_weight)
+                similar, rival = self._memory.likeness(appearance(image, candidate.box_xywh))
+                likeness = similar - self.robust.distractor_weight * rival
             else:
-                similar, likeness = 1.0, 1.0
-            values.append(candidate.ranked * gate * max(likeness, 0.01))
-            own.append(similar)
+                similar, rival, likeness = 1.0, 0.0, 1.0
+            value = (candidate.ranked if gated else candidate.score) * gate * max(likeness, 0.01)
+            out.append(WeighedCandidate(candidate.box_xywh, candidate.score, candidate.ranked, gate,
+                                        similar, rival, value))
+        return out
+
+    def _choose(self, candidates: List[Candidate], weighed: List[WeighedCandidate],
+                predicted: Sequence[float]) -> Tuple[int, FrameEvidence]:
+        """The index of the peak to take and what this frame says about the track."""
+        side = math.sqrt(predicted[2] * predicted[3])
+        values = [w.value for w in weighed]
+        own = [w.similarity for w in weighed]
         best = int(np.argmax(values))
         chosen = candidates[best]
         rivals = [v for i, v in enumerate(values) if i != best
@@ -170,7 +187,7 @@ class RobustTracker(Tracker):
         self._rivals = [c for i, c in enumerate(candidates)
                         if i != best and _distance(c.box_xywh, chosen.box_xywh) > 1.5 * side
                         and c.ranked >= 0.5 * chosen.ranked and own[i] < own[best] - 0.05]
-        return chosen, evidence
+        return best, evidence
 
     def _gate(self, box: Sequence[float], predicted: Sequence[float], side: float) -> float:
         if not self.robust.motion:
@@ -246,32 +263,28 @@ class RobustTracker(Tracker):
         prior = self._confirming or self._schedule.next_prior()
         prior = clip_box(prior, height, width, self.config.min_side)
         candidates = self._candidates(image, prior)
-        best, look = self._best_match(image, candidates)
+        weighed = self._weigh(image, candidates, prior, gated=False)
+        best = self._best_match(weighed)
         if best is None:
             self._confirming = None
-            return TrackResult(self._state, candidates[0].score, self._status, False)
-        if self._confirming is None or _distance(best.box_xywh, self._confirming) > 0.5 * math.sqrt(
-                self._confirming[2] * self._confirming[3]):
-            self._confirming = best.box_xywh
-            return TrackResult(self._state, best.score, self._status, False)
-        return self._reacquire(image, best)
+            result = TrackResult(self._state, candidates[0].score, self._status, False)
+        elif self._confirming is None or _distance(candidates[best].box_xywh, self._confirming) > 0.5 * \
+                math.sqrt(self._confirming[2] * self._confirming[3]):
+            self._confirming = candidates[best].box_xywh
+            result = TrackResult(self._state, candidates[best].score, self._status, False)
+        else:
+            result = self._reacquire(candidates[best])
+        self.last_decision = Decision('reacquire' if result.recovered else 'sweep', tuple(prior),
+                                      tuple(weighed), best, False, best is not None, 0.0, result.state)
+        return result
 
-    def _best_match(self, image: np.ndarray, candidates: List[Candidate]):
-        """Return the candidate that scores and looks like the target, or (None, 0)."""
-        found = []
-        for candidate in candidates:
-            if candidate.score < self.robust.reacquire_score:
-                continue
-            similar, likeness = self._memory.likeness(appearance(image, candidate.box_xywh),
-                                                      self.robust.distractor_weight)
-            if not self.robust.distractors or similar >= self.robust.min_similarity:
-                found.append((candidate.score * max(likeness, 0.01), candidate))
-        if not found:
-            return None, 0.0
-        value, best = max(found, key=lambda item: item[0])
-        return best, value
+    def _best_match(self, weighed: List[WeighedCandidate]) -> Optional[int]:
+        """Return the index of the candidate that scores and looks most like the target, or None."""
+        found = [(w.value, i) for i, w in enumerate(weighed) if w.score >= self.robust.reacquire_score
+                 and (not self.robust.distractors or w.similarity >= self.robust.min_similarity)]
+        return max(found, key=lambda item: item[0])[1] if found else None
 
-    def _reacquire(self, image: np.ndarray, best: Candidate) -> TrackResult:
+    def _reacquire(self, best: Candidate) -> TrackResult:
         self._state = best.box_xywh
         self._motion = BoxMotion(self._state)
         self._quality.reset(best.score)

@@ -14,6 +14,7 @@ import numpy as np
 
 from siamtpn_core.evaluation.metrics import iou as box_iou
 from siamtpn_core.robust import CameraView, RobustTracker
+from siamtpn_core.robust.decision import Decision
 from siamtpn_core.tracker import Tracker, TrackState
 from .ptz_control import AxisGains, joint_velocities, PtzLaw, ZoomGains
 from .ptz_scene import CameraModel, HeadLimits, HeadState, PtzHead, PtzWorld, scripted_pan_rate, SceneEvent
@@ -33,6 +34,7 @@ class LoopFrame:
     published: bool
     look_alikes: Tuple[Box, ...]
     offset: Tuple[float, float]  # the true target's centre from the image centre, fractions of the sides
+    decision: Optional[Decision] = None  # what a robust tracker weighed this frame
 
 
 @dataclass
@@ -58,12 +60,17 @@ def standard_events(seed: int) -> Tuple[SceneEvent, ...]:
 def run_loop(tracker: Tracker, seed: int, seconds: float = 30.0, rate_hz: float = 15.0,
              events: Sequence[SceneEvent] = (), distractors: int = 3, target_speed: float = 1.5,
              axis: AxisGains = AxisGains(kp=4.0), zoom: ZoomGains = ZoomGains(),
-             command_timeout_s: float = 0.5) -> LoopRun:
-    """Run the loop; the tracker starts on the true box of the first frame."""
-    camera = CameraModel()
-    world = PtzWorld(seed, camera, target_speed=target_speed, distractors=distractors, events=events)
+             command_timeout_s: float = 0.5, world=None) -> LoopRun:
+    """Run the loop; the tracker starts on the true box of the first frame.
+
+    `world` replaces the procedural world of `seed` (a VideoWorld: the digital PTZ over a recording).
+    """
+    camera = world.camera if world is not None else CameraModel()
+    if world is None:
+        world = PtzWorld(seed, camera, target_speed=target_speed, distractors=distractors, events=events)
     azimuth, elevation, _ = world.target_direction(0.0)
-    head = PtzHead(HeadLimits(), HeadState(pan=azimuth, tilt=-elevation))
+    start = HeadState(pan=azimuth, tilt=-elevation)
+    head = world.make_head(HeadLimits(), start) if hasattr(world, 'make_head') else PtzHead(HeadLimits(), start)
     law = PtzLaw(axis, zoom, 1.0 / rate_hz)
     dt = 1.0 / rate_hz
     first = world.render(head.state, 0.0)
@@ -73,6 +80,8 @@ def run_loop(tracker: Tracker, seed: int, seconds: float = 30.0, rate_hz: float 
     last_detection = 0.0
     for index in range(1, int(seconds * rate_hz)):
         t = index * dt
+        if getattr(world, 'ended', lambda _: False)(t):
+            break
         slew = scripted_pan_rate(events, t)
         if slew is not None:
             head.set_command(slew, 0.0, 0.0)
@@ -88,7 +97,8 @@ def run_loop(tracker: Tracker, seed: int, seconds: float = 30.0, rate_hz: float 
                                       holds=isinstance(tracker, RobustTracker) and result.state is not
                                       TrackState.TRACKING, timeout_s=command_timeout_s)
         run.frames.append(LoopFrame(t, rendered.box_xywh, rendered.visible, result.box_xywh, result.state,
-                                    published, rendered.look_alikes, _offset(rendered, camera)))
+                                    published, rendered.look_alikes, _offset(rendered, camera),
+                                    getattr(tracker, 'last_decision', None)))
     return run
 
 

@@ -20,15 +20,16 @@ Time: frame i is shown from t = i / fps; after the last frame the world holds it
 starts again (`end='loop'`).
 """
 import math
+import pathlib
 from dataclasses import dataclass
-from typing import Optional, Tuple
+from typing import Callable, Dict, Iterable, Optional, Tuple
 
 import cv2
 import numpy as np
 
 from siamtpn_core.synthetic import clip_to_frame
 from .ptz_scene import CameraModel, HeadLimits, HeadState, PtzHead, Rendered
-from .video_sources import FrameSource
+from .video_sources import FrameSource, is_bag, open_source
 
 Box = Tuple[float, float, float, float]
 END_RULES = ('hold', 'loop')
@@ -197,3 +198,34 @@ class VideoWorld:
         if part[2] < 2 or part[3] < 2:
             return Rendered(image, (0.0, 0.0, 0.0, 0.0), False)
         return Rendered(image, part, inside > 0.5)
+
+
+def windowed_worlds(root: str, only: Iterable[str], camera: CameraModel,
+                    report: Callable[[str], None] = print) -> Dict[str, VideoWorld]:
+    """Open the recordings under `root` (frame folders with ground truth, bags) large enough for the window.
+
+    Large enough: the window at zoom 1 needs no upscaling, and the first frame has a box to start from.
+    `report` is told why each recording left out was.
+    """
+    wanted = set(only)
+    worlds = {}
+    for folder in sorted(pathlib.Path(root).iterdir()):
+        if not ((folder / 'groundtruth.txt').is_file() or is_bag(str(folder))):
+            continue
+        if wanted and folder.name not in wanted:
+            continue
+        try:
+            world = VideoWorld(open_source(str(folder)), camera)
+        except ValueError as exc:  # SequenceError, or a window that does not fit the frame
+            report(f'  {folder.name}: skipped ({exc})')
+            continue
+        if world.geometry.scale(1.0) > 1.0:
+            width, height = world.source.frame_size
+            report(f'  {folder.name}: skipped, {width}x{height} is too small for a {camera.width} px window '
+                   'at half its width')
+            continue
+        if world.source.box(0) is None:
+            report(f'  {folder.name}: skipped, no ground-truth box on its first frame')
+            continue
+        worlds[folder.name] = world
+    return worlds
