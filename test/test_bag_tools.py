@@ -85,3 +85,17 @@ def test_evaluate_and_run_summary_count_the_frames_dropped_while_tracking_alike(
     run = RunRecord(frames=list(range(len(states))), timings=dict(enumerate(timings)), init_stamp=1)
     assert timing_statistics(timings)['dropped_frames'] == 3
     assert summarize(run)['dropped_frames'] == 3
+
+
+def test_the_run_summary_counts_switches_and_frames_followed_off_the_target() -> None:
+    target, elsewhere = (100.0, 100.0, 40.0, 40.0), (300.0, 100.0, 40.0, 40.0)
+    states = ['TRACKING', 'TRACKING', 'TRACKING', 'UNCERTAIN', 'TRACKING', 'TRACKING', 'LOST', 'TRACKING']
+    boxes = [target, elsewhere, elsewhere, elsewhere, elsewhere, target, elsewhere, target]
+    truth = [target] * 7 + [None]   # the last frame: the target out of sight, yet TRACKING
+    run = RunRecord(frames=list(range(8)), truth=dict(enumerate(truth)),
+                    detections={i: (b, 0.9) for i, b in enumerate(boxes)},
+                    timings={i: {'state': s, 'total_ms': '10.0'} for i, s in enumerate(states)}, init_stamp=-1)
+    summary = summarize(run)
+    assert (summary['switches'], summary['frames_tracking_off_target']) == (3, 4)
+    assert 'switches' not in summarize(RunRecord(frames=[0], timings={0: {'state': 'TRACKING',
+                                                                          'total_ms': '1'}}, init_stamp=-1))

@@ -56,9 +56,10 @@ def test_summary_agrees_with_the_recorded_bag(demo) -> None:
     tracked = [s for s in images if s >= first]
     assert summary['frames_tracked'] == len(tracked)
     assert summary['frames_lost'] == sum(1 for s in tracked if states.get(s, {}).get('state') == 'LOST')
-    ious = []
+    ious, off = [], 0
     for stamp in tracked:
         if truth.get(stamp) is None:
+            off += states.get(stamp, {}).get('state') == 'TRACKING' and stamp in detections
             continue
         gx, gy, gw, gh = truth[stamp]
         if stamp not in detections:
@@ -68,7 +69,10 @@ def test_summary_agrees_with_the_recorded_bag(demo) -> None:
         iw = max(0.0, min(x + w, gx + gw) - max(x, gx))
         ih = max(0.0, min(y + h, gy + gh) - max(y, gy))
         ious.append(iw * ih / (w * h + gw * gh - iw * ih))
+        off += states.get(stamp, {}).get('state') == 'TRACKING' and ious[-1] < 0.1
     assert summary['mean_iou'] == pytest.approx(float(np.mean(ious)), abs=1e-9)
+    assert summary['frames_tracking_off_target'] == off
+    assert summary['switches'] <= off
     centres = np.array([((b[0] + b[2] / 2 - 320) / 640, (b[1] + b[3] / 2 - 180) / 360)
                         for s in tracked if (b := truth.get(s)) is not None])
     assert summary['rms_centring_error'] == pytest.approx(math.sqrt(np.mean(np.sum(centres ** 2, axis=1))))

@@ -66,7 +66,7 @@ def tracked_stamps(run: RunRecord) -> List[int]:
 
 
 def summarize(run: RunRecord) -> Dict[str, float]:
-    """Frames, tracker FPS, latency p50/p95, dropped and lost frames, mean IoU and RMS centring error."""
+    """Frames, tracker FPS, latency p50/p95, dropped and lost frames, switches, mean IoU and RMS centring error."""
     stamps = tracked_stamps(run)
     timings = [run.timings[s] for s in stamps if s in run.timings]
     step = np.asarray([float(t['total_ms']) for t in timings]) if timings else np.zeros(0)
@@ -80,6 +80,7 @@ def summarize(run: RunRecord) -> Dict[str, float]:
            'latency_p95_ms': float(np.percentile(latency, 95)) if latency.size else math.nan,
            'dropped_frames': dropped,
            'frames_lost': sum(1 for t in timings if t.get('state') == 'LOST')}
+    out.update(following_off_target(run, stamps))
     with_truth = [s for s in stamps if run.truth.get(s) is not None]
     if with_truth:
         truth = np.asarray([run.truth[s] for s in with_truth])
@@ -88,6 +89,27 @@ def summarize(run: RunRecord) -> Dict[str, float]:
         out['mean_iou'] = float(iou(predicted, truth).mean())
         out['rms_centring_error'] = rms_centring_error(truth, run.size)
     return out
+
+
+OFF_TARGET_IOU = 0.1
+
+
+def following_off_target(run: RunRecord, stamps: List[int]) -> Dict[str, int]:
+    """Frames the tracker said TRACKING with its box off the true target, and how many times it went there.
+
+    Off the target: IoU below 0.1 with the truth, or the target out of sight. A switch is the start of
+    such a span: the head follows something else with full confidence. Empty without ground truth.
+    """
+    if not any(run.truth.get(s) is not None for s in stamps):
+        return {}
+    off = []
+    for stamp in stamps:
+        timing, detection, truth = run.timings.get(stamp), run.detections.get(stamp), run.truth.get(stamp)
+        tracking = timing is not None and timing.get('state') == 'TRACKING' and detection is not None
+        off.append(tracking and (truth is None or
+                                 float(iou(np.asarray([detection[0]]), np.asarray([truth]))[0]) < OFF_TARGET_IOU))
+    switches = sum(1 for before, now in zip([False] + off, off) if now and not before)
+    return {'switches': switches, 'frames_tracking_off_target': int(sum(off))}
 
 
 def rms_centring_error(boxes: np.ndarray, size: Tuple[int, int]) -> float:
