@@ -17,6 +17,7 @@ The default seeds, 1000-1049, are the evaluation range: tune on others (`--seeds
 """
 import argparse
 import collections
+import dataclasses
 import json
 import math
 import os
@@ -29,7 +30,7 @@ import numpy as np
 from tqdm import tqdm
 
 from siamtpn_core.checkpoint import DEFAULT_MODEL
-from siamtpn_core.robust import RobustTracker
+from siamtpn_core.robust import RobustConfig, RobustTracker
 from siamtpn_core.tracker import TrackState
 from siamtpn_ros.ptz.ptz_scene import CameraModel
 from siamtpn_ros.ptz.simulated_loop import loop_metrics, LoopRun, run_loop, standard_events
@@ -64,13 +65,13 @@ def audit(name: str, run: LoopRun) -> dict:
 
 
 def procedural(tracker: RobustTracker, seeds: Sequence[int]) -> List[dict]:
-    """The procedural loop on every seed."""
+    """Run the procedural loop on every seed."""
     return [audit(f'seed {seed}', run_loop(tracker, seed, events=standard_events(seed)))
             for seed in tqdm(seeds, desc='procedural loop', unit='seed')]
 
 
 def digital_ptz(tracker: RobustTracker, root: str) -> List[dict]:
-    """The digital PTZ over each recording under `root`."""
+    """Run the digital PTZ over each recording under `root`."""
     worlds = windowed_worlds(root, (), CameraModel(640, 360, 60.0))
     out = []
     for name, world in tqdm(worlds.items(), desc='digital PTZ', unit='sequence'):
@@ -87,7 +88,8 @@ def summary(runs: List[dict]) -> dict:
             'onto_look_alike': sum(s.onto == 'look-alike' for s in switches),
             'runs_with_switch': sum(bool(r['switches']) for r in runs),
             'distractor_switches': sum(r['distractor_switches'] for r in runs),
-            'tracking_off_share': sum(r['frames_tracking_off'] for r in runs) / tracking if tracking else None,
+            'tracking_off_share': (sum(r['frames_tracking_off'] for r in runs) / tracking) if tracking
+            else None,
             'mean_iou': float(np.nanmean([r['mean_iou'] for r in runs])) if runs else None,
             'causes': dict(collections.Counter(s.cause for s in switches)),
             'state_checks': dict(collections.Counter(s.state_checks for s in switches))}
@@ -108,13 +110,16 @@ def summary_table(results: Dict[str, dict]) -> str:
 def switch_table(runs: List[dict], limit: int = 40) -> str:
     """Markdown: a row per switch (the first `limit`)."""
     rows = ['| run | t s | onto | cause | frames off | taken: score, colour, rival colour, gate '
-            '| target peak: score, colour, gate | jump (sides) | state checks passed |', '|' + '---|' * 9]
+            '| target peak: score, colour, gate | jump (sides) | at TRACKING: score, colour, rival colour '
+            '| state checks passed |', '|' + '---|' * 10]
     listed = [(r['name'], s) for r in runs for s in r['switches']][:limit]
     for name, s in listed:
         rows.append(f'| {name} | {s.t:.1f} | {s.onto} | {s.cause} | {s.frames_off} | '
                     f'{_f(s.taken_score)}, {_f(s.taken_similarity)}, {_f(s.taken_rival_similarity)}, '
                     f'{_f(s.taken_gate)} | {_f(s.target_score)}, {_f(s.target_similarity)}, '
-                    f'{_f(s.target_gate)} | {_f(s.jump_sides)} | {s.state_checks or "–"} |')
+                    f'{_f(s.target_gate)} | {_f(s.jump_sides)} | {_f(s.onset_score)}, '
+                    f'{_f(s.onset_similarity)}, {_f(s.onset_rival_similarity)} | '
+                    f'{s.state_checks or "–"} |')
     return '\n'.join(rows)
 
 
@@ -132,17 +137,36 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--weights', default=str(DEFAULT_MODEL))
     parser.add_argument('--backend', default='openvino')
     parser.add_argument('--output', default='output/lookalikes')
+    parser.add_argument('--robust', nargs='*', default=[], metavar='NAME=VALUE',
+                        help='robust-mode settings to change (RobustConfig fields), e.g. min_similarity=0.7')
     return parser
+
+
+def robust_config(items: Sequence[str]) -> RobustConfig:
+    """Return the robust settings with NAME=VALUE changes, each parsed as the field's own type."""
+    defaults = RobustConfig()
+    changes = {}
+    for item in items:
+        name, _, value = item.partition('=')
+        if not hasattr(defaults, name) or not value:
+            raise ValueError(f'{item!r}: write a RobustConfig field as NAME=VALUE')
+        kind = type(getattr(defaults, name))
+        if value.lower() == 'none':
+            changes[name] = None
+        else:
+            changes[name] = value.lower() in ('1', 'true', 'yes') if kind is bool else float(value) \
+                if kind is type(None) else kind(value)
+    return dataclasses.replace(defaults, **changes)
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        seeds = parse_seeds(args.seeds)
+        seeds, robust = parse_seeds(args.seeds), robust_config(args.robust)
     except ValueError as exc:
-        print(f'benchmark_lookalikes: --seeds: {exc}', file=sys.stderr)
+        print(f'benchmark_lookalikes: {exc}', file=sys.stderr)
         return 2
-    tracker = RobustTracker.from_checkpoint(args.weights, backend=args.backend, threads=1)
+    tracker = RobustTracker.from_checkpoint(args.weights, backend=args.backend, threads=1, robust=robust)
     began = time.perf_counter()
     worlds = {'procedural': procedural(tracker, seeds)}
     if args.sequences and os.path.isdir(args.sequences):
@@ -153,6 +177,7 @@ def main(argv=None) -> int:
     os.makedirs(args.output, exist_ok=True)
     with open(os.path.join(args.output, 'lookalikes.json'), 'w') as handle:
         json.dump({'seeds': args.seeds, 'weights': args.weights, 'backend': args.backend,
+                   'robust': dataclasses.asdict(robust),
                    'summary': results,
                    'runs': {w: [{**{k: v for k, v in r.items() if k != 'switches'},
                                  'switches': [switch_record(s) for s in r['switches']]} for r in runs]

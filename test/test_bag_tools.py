@@ -94,7 +94,8 @@ def test_the_run_summary_counts_switches_and_frames_followed_off_the_target() ->
     truth = [target] * 7 + [None]   # the last frame: the target out of sight, yet TRACKING
     run = RunRecord(frames=list(range(8)), truth=dict(enumerate(truth)),
                     detections={i: (b, 0.9) for i, b in enumerate(boxes)},
-                    timings={i: {'state': s, 'total_ms': '10.0'} for i, s in enumerate(states)}, init_stamp=-1)
+                    timings={i: {'state': s, 'total_ms': '10.0'} for i, s in enumerate(states)},
+                    init_stamp=-1)
     summary = summarize(run)
     assert (summary['switches'], summary['frames_tracking_off_target']) == (3, 4)
     assert 'switches' not in summarize(RunRecord(frames=[0], timings={0: {'state': 'TRACKING',

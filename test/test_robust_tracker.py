@@ -158,6 +158,27 @@ def test_a_crossing_look_alike_does_not_take_the_track(robust) -> None:
     assert min(overlaps(robust)) > 0.3
 
 
+def test_a_look_alike_met_beside_the_target_is_not_taken_for_it_when_the_target_is_gone(robust) -> None:
+    """The look-alike stands 1.6 sides away (remembered as a rival), then moves onto the spot where the
+    target vanished: without the rival rule it is tracked with full confidence, with it never."""
+    def look_alike_at(i):
+        return (390, 180) if i < 12 else (max(390 - 10 * (i - 11), 330), 180)
+    frames, boxes = scene(30, lambda i: (300 + 2 * i, 180) if i < 12 else None, look_alike_at)
+    _, look_alike = scene(30, look_alike_at)
+
+    def tracking_the_look_alike(rule: bool) -> int:
+        settings = RobustConfig() if rule else RobustConfig(rival_margin=None, reacquire_rival_margin=None)
+        tracker = RobustTracker(robust.backend, robust.config, robust.network_config, settings)
+        tracker.init(frames[0], boxes[0])
+        results = [tracker.track(frame) for frame in frames[1:]]
+        assert all(r.state is TrackState.TRACKING and iou(r.box_xywh, boxes[i]) > 0.5
+                   for i, r in enumerate(results[:11], start=1))
+        return sum(r.state is TrackState.TRACKING and iou(r.box_xywh, look_alike[i]) > 0.3
+                   for i, r in enumerate(results, start=1))
+    assert tracking_the_look_alike(rule=False) >= 10
+    assert tracking_the_look_alike(rule=True) == 0
+
+
 def test_a_fast_slew_keeps_the_target_with_the_head_motion_and_loses_it_without(robust) -> None:
     world = PtzWorld(seed=2, distractors=0, target_speed=0.01)
     azimuth, elevation, _ = world.target_direction(0.0)

@@ -1,5 +1,9 @@
 """The robust tracker's decision trace and the look-alike switch audit built on it."""
+import json
 import math
+import os
+import subprocess
+import sys
 
 import pytest
 
@@ -9,6 +13,7 @@ from siamtpn_core.robust.decision import Decision, WeighedCandidate
 from siamtpn_core.tracker import TrackState
 from siamtpn_ros.ptz.simulated_loop import iou, LoopFrame, LoopRun
 from siamtpn_ros.ptz.switch_audit import find_switches, switch_record
+from conftest import ROOT
 from robust_scenes import scene
 
 TARGET = (100.0, 100.0, 40.0, 40.0)
@@ -39,7 +44,8 @@ def test_a_span_tracking_a_look_alike_is_one_switch_chosen_by_score() -> None:
     run = LoopRun([on_target(0.0), on_target(0.1)] + [frame(0.2 + 0.1 * i, LOOK_ALIKE, TrackState.TRACKING,
                                                             wrong) for i in range(5)] + [on_target(0.7)])
     [switch] = find_switches(run)
-    assert (switch.t, switch.onto, switch.cause, switch.frames_off) == (0.2, 'look-alike', 'chose by score', 5)
+    assert (switch.t, switch.onto, switch.cause) == (0.2, 'look-alike', 'chose by score')
+    assert switch.frames_off == 5
     assert (switch.taken_score, switch.target_score, switch.peaks) == (0.9, 0.6, 2)
     assert 'colours close enough' in switch.state_checks and 'no rival peak elsewhere' in switch.state_checks
     record = switch_record(switch)
@@ -59,10 +65,10 @@ def test_no_peak_on_the_target_and_a_reacquired_look_alike_are_told_apart() -> N
     absent = decided([peak(LOOK_ALIKE)], 0)
     reacquired = decided([peak(LOOK_ALIKE)], 0, phase='reacquire')
     run = LoopRun([on_target(0.0), frame(0.1, LOOK_ALIKE, TrackState.TRACKING, absent), on_target(0.2),
-                   frame(0.3, LOOK_ALIKE, TrackState.LOST), frame(0.4, LOOK_ALIKE, TrackState.TRACKING,
-                                                                   reacquired)])
-    assert [(s.t, s.cause) for s in find_switches(run)] == [(0.1, 'target not among the peaks'),
-                                                              (0.4, 'reacquired a look-alike')]
+                   frame(0.3, LOOK_ALIKE, TrackState.LOST),
+                   frame(0.4, LOOK_ALIKE, TrackState.TRACKING, reacquired)])
+    causes = [(s.t, s.cause) for s in find_switches(run)]
+    assert causes == [(0.1, 'target not among the peaks'), (0.4, 'reacquired a look-alike')]
 
 
 def test_the_wrong_choice_made_while_uncertain_is_the_one_explained() -> None:
@@ -78,7 +84,8 @@ def test_tracking_while_the_target_is_hidden_counts_and_uncertain_frames_do_not(
     hidden = frame(0.1, LOOK_ALIKE, TrackState.TRACKING, decided([peak(LOOK_ALIKE)], 0), visible=False)
     held = frame(0.2, LOOK_ALIKE, TrackState.UNCERTAIN, decided([peak(LOOK_ALIKE)], 0))
     [switch] = find_switches(LoopRun([on_target(0.0), hidden, held, on_target(0.3)]))
-    assert switch.t == 0.1 and switch.cause == 'target not among the peaks' and math.isnan(switch.target_score)
+    assert switch.t == 0.1 and switch.cause == 'target not among the peaks'
+    assert math.isnan(switch.target_score)
 
 
 @pytest.fixture(scope='module')
@@ -101,3 +108,32 @@ def test_the_tracker_records_the_peaks_it_weighed_and_the_one_it_took(robust) ->
     rival = max(others, key=lambda c: c.score)
     assert iou(rival.box_xywh, boxes[-1]) < 0.1 and rival.score > 0.3
     assert rival.similarity < decision.winner.similarity
+
+
+def run_benchmark(*args: str, cwd) -> subprocess.CompletedProcess:
+    env = {**os.environ, 'PYTHONPATH': str(ROOT)}
+    return subprocess.run([sys.executable, str(ROOT / 'scripts' / 'benchmark_lookalikes.py'), *args],
+                          cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
+
+
+def test_the_benchmark_counts_and_explains_the_switches_of_a_seed(tmp_path) -> None:
+    """One seed without the rival rule (which takes look-alikes): the table, the JSON and the audit agree."""
+    result = run_benchmark('--seeds', '10', '--sequences', '', '--output', str(tmp_path / 'out'),
+                           '--robust', 'rival_margin=none', 'reacquire_rival_margin=none', cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    report = json.loads((tmp_path / 'out' / 'lookalikes.json').read_text())
+    assert report['robust']['rival_margin'] is None
+    [run] = report['runs']['procedural']
+    summary = report['summary']['procedural']
+    assert run['name'] == 'seed 10' and summary['runs'] == 1
+    assert summary['switches'] == len(run['switches']) > 0
+    assert sum(summary['causes'].values()) == summary['switches']
+    assert run['frames_tracking_off'] == sum(s['frames_off'] for s in run['switches'])
+    assert summary['tracking_off_share'] == pytest.approx(run['frames_tracking_off'] / run['frames_tracking'])
+    assert '| procedural | 1 |' in (tmp_path / 'out' / 'lookalikes.md').read_text()
+
+
+def test_the_benchmark_refuses_unknown_settings_and_bad_seeds(tmp_path) -> None:
+    for args in (['--robust', 'no_such_setting=1'], ['--seeds', 'ten']):
+        result = run_benchmark(*args, '--sequences', '', '--output', str(tmp_path), cwd=tmp_path)
+        assert result.returncode == 2 and 'benchmark_lookalikes:' in result.stderr, result.stderr

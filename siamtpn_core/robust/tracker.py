@@ -48,6 +48,11 @@ class RobustConfig:
     distractor_weight: float = 0.5
     max_distractors: int = 8
     reacquire_score: float = 0.5
+    # A box that looks more like a remembered look-alike than like the target, by more than this, is not
+    # the target however it scores; re-acquisition, a jump to a new place, allows no margin (None: the
+    # look-alikes only lower a peak's value). Real look-alike people pass within 0.1 while on target.
+    rival_margin: Optional[float] = 0.1
+    reacquire_rival_margin: Optional[float] = 0.0
     quality: QualitySettings = field(default_factory=QualitySettings)
 
 
@@ -170,9 +175,14 @@ class RobustTracker(Tracker):
                                         similar, rival, value))
         return out
 
+    def _looks_right(self, candidate: WeighedCandidate, margin: Optional[float]) -> bool:
+        """Close enough to the target's colours, and not clearly closer to a look-alike met."""
+        return candidate.similarity >= self.robust.min_similarity and (
+            margin is None or candidate.rival_similarity - candidate.similarity < margin)
+
     def _choose(self, candidates: List[Candidate], weighed: List[WeighedCandidate],
                 predicted: Sequence[float]) -> Tuple[int, FrameEvidence]:
-        """The index of the peak to take and what this frame says about the track."""
+        """Return the index of the peak to take and what this frame says about the track."""
         side = math.sqrt(predicted[2] * predicted[3])
         values = [w.value for w in weighed]
         own = [w.similarity for w in weighed]
@@ -183,7 +193,7 @@ class RobustTracker(Tracker):
         evidence = FrameEvidence(score=chosen.score,
                                  jump=_distance(chosen.box_xywh, predicted) / max(side, 1.0),
                                  ambiguous=any(v >= 0.7 * values[best] for v in rivals),
-                                 looks_right=own[best] >= self.robust.min_similarity)
+                                 looks_right=self._looks_right(weighed[best], self.robust.rival_margin))
         self._rivals = [c for i, c in enumerate(candidates)
                         if i != best and _distance(c.box_xywh, chosen.box_xywh) > 1.5 * side
                         and c.ranked >= 0.5 * chosen.ranked and own[i] < own[best] - 0.05]
@@ -201,11 +211,8 @@ class RobustTracker(Tracker):
         Called on trusted frames only, for rivals that look less like the target than the chosen box:
         on a wrong object the real target would otherwise be learned as the look-alike.
         """
-        for candidate in self._rivals:
-            signature = appearance(image, candidate.box_xywh)
-            if signature is not None:
-                self._memory.distractors = (self._memory.distractors + [signature])[
-                    -self.robust.max_distractors:]
+        rivals = [s for s in (appearance(image, c.box_xywh) for c in self._rivals) if s is not None]
+        self._memory.distractors = (self._memory.distractors + rivals)[-self.robust.max_distractors:]
 
     # --- the decision ----------------------------------------------------------------------
     def _conclude(self, image: np.ndarray, chosen: Candidate, state: TrackState) -> TrackResult:
@@ -280,8 +287,9 @@ class RobustTracker(Tracker):
 
     def _best_match(self, weighed: List[WeighedCandidate]) -> Optional[int]:
         """Return the index of the candidate that scores and looks most like the target, or None."""
+        margin = self.robust.reacquire_rival_margin
         found = [(w.value, i) for i, w in enumerate(weighed) if w.score >= self.robust.reacquire_score
-                 and (not self.robust.distractors or w.similarity >= self.robust.min_similarity)]
+                 and (not self.robust.distractors or self._looks_right(w, margin))]
         return max(found, key=lambda item: item[0])[1] if found else None
 
     def _reacquire(self, best: Candidate) -> TrackResult:

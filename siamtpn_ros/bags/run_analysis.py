@@ -66,7 +66,7 @@ def tracked_stamps(run: RunRecord) -> List[int]:
 
 
 def summarize(run: RunRecord) -> Dict[str, float]:
-    """Frames, tracker FPS, latency p50/p95, dropped and lost frames, switches, mean IoU and RMS centring error."""
+    """Frames, tracker FPS, latency p50/p95, dropped and lost frames, switches, IoU and centring error."""
     stamps = tracked_stamps(run)
     timings = [run.timings[s] for s in stamps if s in run.timings]
     step = np.asarray([float(t['total_ms']) for t in timings]) if timings else np.zeros(0)
@@ -106,10 +106,13 @@ def following_off_target(run: RunRecord, stamps: List[int]) -> Dict[str, int]:
     for stamp in stamps:
         timing, detection, truth = run.timings.get(stamp), run.detections.get(stamp), run.truth.get(stamp)
         tracking = timing is not None and timing.get('state') == 'TRACKING' and detection is not None
-        off.append(tracking and (truth is None or
-                                 float(iou(np.asarray([detection[0]]), np.asarray([truth]))[0]) < OFF_TARGET_IOU))
+        off.append(tracking and (truth is None or _iou(detection[0], truth) < OFF_TARGET_IOU))
     switches = sum(1 for before, now in zip([False] + off, off) if now and not before)
     return {'switches': switches, 'frames_tracking_off_target': int(sum(off))}
+
+
+def _iou(a, b) -> float:
+    return float(iou(np.asarray([a]), np.asarray([b]))[0])
 
 
 def rms_centring_error(boxes: np.ndarray, size: Tuple[int, int]) -> float:

@@ -70,7 +70,8 @@ def run_loop(tracker: Tracker, seed: int, seconds: float = 30.0, rate_hz: float 
         world = PtzWorld(seed, camera, target_speed=target_speed, distractors=distractors, events=events)
     azimuth, elevation, _ = world.target_direction(0.0)
     start = HeadState(pan=azimuth, tilt=-elevation)
-    head = world.make_head(HeadLimits(), start) if hasattr(world, 'make_head') else PtzHead(HeadLimits(), start)
+    head = world.make_head(HeadLimits(), start) if hasattr(world, 'make_head') else \
+        PtzHead(HeadLimits(), start)
     law = PtzLaw(axis, zoom, 1.0 / rate_hz)
     dt = 1.0 / rate_hz
     first = world.render(head.state, 0.0)

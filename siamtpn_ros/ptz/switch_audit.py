@@ -43,6 +43,9 @@ class Switch:
     target_gate: float = math.nan
     jump_sides: float = math.nan     # taken box from the motion prediction, in target sides
     peaks: int = 0
+    onset_score: float = math.nan    # the peak taken on the first TRACKING frame off the target
+    onset_similarity: float = math.nan
+    onset_rival_similarity: float = math.nan
 
 
 def off_target(frame: LoopFrame) -> bool:
@@ -70,7 +73,7 @@ def find_switches(run: LoopRun) -> List[Switch]:
 
 
 def explain(frames: Sequence[LoopFrame], onset: int, frames_off: int) -> Switch:
-    """The switch at `frames[onset]`: the decision of the frame that first took the wrong box."""
+    """Explain the switch at `frames[onset]` by the decision of the frame that first took the wrong box."""
     frame = frames[onset]
     onto = 'look-alike' if any(iou(frame.box, d) > ON_LOOK_ALIKE_IOU for d in frame.look_alikes) \
         else 'elsewhere'
@@ -80,15 +83,17 @@ def explain(frames: Sequence[LoopFrame], onset: int, frames_off: int) -> Switch:
     target = _target_peak(decision, frame)
     taken = decision.winner
     side = math.sqrt(max(decision.predicted[2] * decision.predicted[3], 1.0))
+    onset = frame.decision.winner if frame.decision and frame.decision.winner else None
     return Switch(
-        frame.t, onto, _cause(decision, target), _state_checks(decision), frames_off, decision.phase,
-        taken.score, taken.similarity, taken.rival_similarity, taken.gate,
+        frame.t, onto, _cause(decision, target), _state_checks(frame.decision or decision), frames_off,
+        decision.phase, taken.score, taken.similarity, taken.rival_similarity, taken.gate,
         *((target.score, target.similarity, target.gate) if target else (math.nan,) * 3),
-        _distance(taken.box_xywh, decision.predicted) / side, len(decision.candidates))
+        _distance(taken.box_xywh, decision.predicted) / side, len(decision.candidates),
+        *((onset.score, onset.similarity, onset.rival_similarity) if onset else (math.nan,) * 3))
 
 
 def _first_wrong_decision(frames: Sequence[LoopFrame], onset: int) -> Optional[Decision]:
-    """The onset's decision, or an earlier one of the UNCERTAIN frames that led into it on the wrong box.
+    """Return the onset's decision, or an earlier one of the UNCERTAIN frames that led to it on the wrong box.
 
     The tracker often takes a look-alike while UNCERTAIN and only calls it TRACKING frames later; the
     choice that mattered is the first one in that run-up whose box is already off the target.
@@ -131,7 +136,7 @@ def _likeness_factor(candidate: WeighedCandidate) -> float:
 
 
 def _state_checks(decision: Decision) -> str:
-    """The checks a TRACKING frame passes, as they stood for the wrong peak."""
+    """Name the checks a TRACKING frame passes that the wrong peak passed."""
     passed = []
     if not decision.ambiguous:
         passed.append('no rival peak elsewhere')
@@ -147,5 +152,5 @@ def _distance(a: Sequence[float], b: Sequence[float]) -> float:
 
 
 def switch_record(switch: Switch) -> dict:
-    """A JSON-ready dict (NaNs as None)."""
+    """Return the switch as a JSON-ready dict (NaNs as None)."""
     return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in asdict(switch).items()}
