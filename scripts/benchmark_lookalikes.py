@@ -153,9 +153,10 @@ def robust_config(items: Sequence[str]) -> RobustConfig:
         kind = type(getattr(defaults, name))
         if value.lower() == 'none':
             changes[name] = None
+        elif kind is bool:
+            changes[name] = value.lower() in ('1', 'true', 'yes')
         else:
-            changes[name] = value.lower() in ('1', 'true', 'yes') if kind is bool else float(value) \
-                if kind is type(None) else kind(value)
+            changes[name] = kind(value)
     return dataclasses.replace(defaults, **changes)
 
 

@@ -7,7 +7,7 @@ centre error by the ground-truth size and averages the curve over thresholds 0 t
 ground truth (NaN or empty boxes) are left out; frames without tracker output count as failures.
 """
 from dataclasses import asdict, dataclass
-from typing import Dict
+from typing import Dict, Sequence
 
 import numpy as np
 
@@ -34,6 +34,11 @@ def iou(predicted, truth) -> np.ndarray:
     with np.errstate(invalid='ignore', divide='ignore'):
         out = np.where(union > 0, inter / union, 0.0)
     return np.nan_to_num(out, nan=0.0)
+
+
+def pair_iou(a: Sequence[float], b: Sequence[float]) -> float:
+    """Return the IoU of two x, y, w, h boxes (0 when either is empty)."""
+    return float(iou([a], [b])[0])
 
 
 def centre_error(predicted, truth) -> np.ndarray:

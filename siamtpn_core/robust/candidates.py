@@ -4,6 +4,7 @@ A Siamese tracker's map often has more than one strong peak when a look-alike is
 runners-up lets the tracker choose by motion and appearance instead of by score alone, and remember
 the objects it must not hand the track to.
 """
+import math
 from dataclasses import dataclass
 from typing import List, Optional, Sequence, Tuple
 
@@ -37,6 +38,11 @@ def peak_indices(ranked: np.ndarray, grid: int, count: int, min_ratio: float) ->
     floor = ranked[best] * min_ratio
     others = [int(i) for i in flat[np.argsort(-ranked[flat])] if i != best and ranked[i] >= floor]
     return [best] + others[:count - 1]
+
+
+def centre_distance(a: Sequence[float], b: Sequence[float]) -> float:
+    """Distance in pixels between the centres of two x, y, w, h boxes."""
+    return math.hypot(a[0] + a[2] / 2 - b[0] - b[2] / 2, a[1] + a[3] / 2 - b[1] - b[3] / 2)
 
 
 def appearance(image: np.ndarray, box_xywh: Sequence[float]) -> Optional[np.ndarray]:

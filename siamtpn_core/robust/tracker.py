@@ -20,7 +20,7 @@ from ..models.config import SiamTPNConfig
 from ..tracker import (box_at, class_scores, clip_box, load_parts, Tracker, TrackerConfig, TrackResult,
                        TrackState, windowed)
 from ..validation import check_box, check_image
-from .candidates import appearance, Candidate, peak_indices, similarity
+from .candidates import appearance, Candidate, centre_distance, peak_indices, similarity
 from .decision import Decision, WeighedCandidate
 from .ego_motion import CameraView, transfer_box
 from .motion import BoxMotion
@@ -189,13 +189,13 @@ class RobustTracker(Tracker):
         best = int(np.argmax(values))
         chosen = candidates[best]
         rivals = [v for i, v in enumerate(values) if i != best
-                  and _distance(candidates[i].box_xywh, chosen.box_xywh) > 1.5 * side]
+                  and centre_distance(candidates[i].box_xywh, chosen.box_xywh) > 1.5 * side]
         evidence = FrameEvidence(score=chosen.score,
-                                 jump=_distance(chosen.box_xywh, predicted) / max(side, 1.0),
+                                 jump=centre_distance(chosen.box_xywh, predicted) / max(side, 1.0),
                                  ambiguous=any(v >= 0.7 * values[best] for v in rivals),
                                  looks_right=self._looks_right(weighed[best], self.robust.rival_margin))
         self._rivals = [c for i, c in enumerate(candidates)
-                        if i != best and _distance(c.box_xywh, chosen.box_xywh) > 1.5 * side
+                        if i != best and centre_distance(c.box_xywh, chosen.box_xywh) > 1.5 * side
                         and c.ranked >= 0.5 * chosen.ranked and own[i] < own[best] - 0.05]
         return best, evidence
 
@@ -203,7 +203,7 @@ class RobustTracker(Tracker):
         if not self.robust.motion:
             return 1.0
         sigma = self.robust.gate_sides * side + self._motion.centre_sigma
-        return math.exp(-0.5 * (_distance(box, predicted) / sigma) ** 2)
+        return math.exp(-0.5 * (centre_distance(box, predicted) / sigma) ** 2)
 
     def _remember_rivals(self, image: np.ndarray) -> None:
         """Keep the look of this frame's rival peaks.
@@ -275,8 +275,8 @@ class RobustTracker(Tracker):
         if best is None:
             self._confirming = None
             result = TrackResult(self._state, candidates[0].score, self._status, False)
-        elif self._confirming is None or _distance(candidates[best].box_xywh, self._confirming) > 0.5 * \
-                math.sqrt(self._confirming[2] * self._confirming[3]):
+        elif self._confirming is None or centre_distance(candidates[best].box_xywh, self._confirming) > \
+                0.5 * math.sqrt(self._confirming[2] * self._confirming[3]):
             self._confirming = candidates[best].box_xywh
             result = TrackResult(self._state, candidates[best].score, self._status, False)
         else:
@@ -332,7 +332,3 @@ def shape_change_penalty(box_ltrb: np.ndarray, width: float, height: float, k: f
 def _padded_size(w, h):
     pad = (w + h) / 2
     return np.sqrt((w + pad) * (h + pad))
-
-
-def _distance(a: Sequence[float], b: Sequence[float]) -> float:
-    return math.hypot(a[0] + a[2] / 2 - b[0] - b[2] / 2, a[1] + a[3] / 2 - b[1] - b[3] / 2)

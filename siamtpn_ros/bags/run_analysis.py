@@ -11,7 +11,7 @@ from typing import Dict, List, Optional, Tuple
 import cv2
 import numpy as np
 
-from siamtpn_core.evaluation.metrics import iou
+from siamtpn_core.evaluation.metrics import iou, pair_iou
 from .bag_io import detection_box, read_messages, stamp_ns
 
 IMAGE_TOPICS = ('/camera/image_raw', '/camera/image_raw/compressed')
@@ -106,13 +106,9 @@ def following_off_target(run: RunRecord, stamps: List[int]) -> Dict[str, int]:
     for stamp in stamps:
         timing, detection, truth = run.timings.get(stamp), run.detections.get(stamp), run.truth.get(stamp)
         tracking = timing is not None and timing.get('state') == 'TRACKING' and detection is not None
-        off.append(tracking and (truth is None or _iou(detection[0], truth) < OFF_TARGET_IOU))
+        off.append(tracking and (truth is None or pair_iou(detection[0], truth) < OFF_TARGET_IOU))
     switches = sum(1 for before, now in zip([False] + off, off) if now and not before)
     return {'switches': switches, 'frames_tracking_off_target': int(sum(off))}
-
-
-def _iou(a, b) -> float:
-    return float(iou(np.asarray([a]), np.asarray([b]))[0])
 
 
 def rms_centring_error(boxes: np.ndarray, size: Tuple[int, int]) -> float:

@@ -202,6 +202,14 @@ class PtzWorld:
             paths = (SmoothPath(rng, 0.3, 20.0), SmoothPath(rng, 0.05, 15.0))
             self.distractors.append(_WorldObject(look, *paths, base, SmoothPath(rng, 0.2, 12.0)))
 
+    def make_head(self, limits: HeadLimits, state: HeadState) -> PtzHead:
+        """Build the head for this world (VideoWorld's adds the window's end stop)."""
+        return PtzHead(limits, state)
+
+    def ended(self, t: float) -> bool:
+        """Whether the world has run out by time `t`: never, the panorama is endless."""
+        return False
+
     def target_direction(self, t: float) -> Tuple[float, float, float]:
         """Azimuth, elevation and angular size of the target at time `t` (exits included)."""
         azimuth, elevation, size = self.target.at(t)

@@ -30,7 +30,7 @@ from std_srvs.srv import Trigger
 from vision_msgs.msg import Detection2D, ObjectHypothesisWithPose
 
 from ..common.node_runner import run_node
-from .ptz_scene import (CameraModel, HeadLimits, HeadState, parse_events, PtzHead, PtzWorld,
+from .ptz_scene import (CameraModel, HeadLimits, HeadState, parse_events, PtzWorld,
                         scripted_pan_rate, TARGET_SWEEP_DEG)
 from .video_sources import open_source
 from .video_world import END_RULES, VideoWorld
@@ -98,7 +98,7 @@ class PtzSimNode(Node):
         limits = HeadLimits(max_pan_rate=v['max_pan_rate'], max_tilt_rate=v['max_tilt_rate'],
                             max_zoom_rate=v['max_zoom_rate'], zoom_range=(1.0, v['zoom_max']),
                             lag_s=v['lag_s'])
-        self.head = self.world.make_head(limits, start) if v['sequence'] else PtzHead(limits, start)
+        self.head = self.world.make_head(limits, start)
         self.frame_index = 0
         # The frame from which world time runs (None: a recording waiting for the first command).
         self.playing_from = None if v['sequence'] and v['wait_for_command'] else 0
@@ -162,7 +162,7 @@ class PtzSimNode(Node):
             self.head.set_command(slew, 0.0, 0.0)  # a scripted slew overrides the controller
         self.head.step(dt)
         rendered = self.world.render(self.head.state, sim_time)
-        if self.values['sequence'] and not self.announced_end and self.world.ended(sim_time):
+        if not self.announced_end and self.world.ended(sim_time):
             self.announced_end = True
             self.get_logger().info('the recording has ended: holding its last frame')
         stamp = self.get_clock().now().to_msg()

@@ -8,16 +8,17 @@ not the system's timing, which the DDS runs (closed_loop) cover.
 """
 import math
 from dataclasses import dataclass, field
-from typing import List, Optional, Sequence, Tuple
+from typing import List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from siamtpn_core.evaluation.metrics import iou as box_iou
+from siamtpn_core.evaluation.metrics import pair_iou as iou
 from siamtpn_core.robust import CameraView, RobustTracker
 from siamtpn_core.robust.decision import Decision
 from siamtpn_core.tracker import Tracker, TrackState
 from .ptz_control import AxisGains, joint_velocities, PtzLaw, ZoomGains
 from .ptz_scene import CameraModel, HeadLimits, HeadState, PtzHead, PtzWorld, scripted_pan_rate, SceneEvent
+from .video_world import VideoWorld
 
 Box = Tuple[float, float, float, float]
 
@@ -60,7 +61,8 @@ def standard_events(seed: int) -> Tuple[SceneEvent, ...]:
 def run_loop(tracker: Tracker, seed: int, seconds: float = 30.0, rate_hz: float = 15.0,
              events: Sequence[SceneEvent] = (), distractors: int = 3, target_speed: float = 1.5,
              axis: AxisGains = AxisGains(kp=4.0), zoom: ZoomGains = ZoomGains(),
-             command_timeout_s: float = 0.5, world=None) -> LoopRun:
+             command_timeout_s: float = 0.5,
+             world: Optional[Union[PtzWorld, VideoWorld]] = None) -> LoopRun:
     """Run the loop; the tracker starts on the true box of the first frame.
 
     `world` replaces the procedural world of `seed` (a VideoWorld: the digital PTZ over a recording).
@@ -69,9 +71,7 @@ def run_loop(tracker: Tracker, seed: int, seconds: float = 30.0, rate_hz: float 
     if world is None:
         world = PtzWorld(seed, camera, target_speed=target_speed, distractors=distractors, events=events)
     azimuth, elevation, _ = world.target_direction(0.0)
-    start = HeadState(pan=azimuth, tilt=-elevation)
-    head = world.make_head(HeadLimits(), start) if hasattr(world, 'make_head') else \
-        PtzHead(HeadLimits(), start)
+    head = world.make_head(HeadLimits(), HeadState(pan=azimuth, tilt=-elevation))
     law = PtzLaw(axis, zoom, 1.0 / rate_hz)
     dt = 1.0 / rate_hz
     first = world.render(head.state, 0.0)
@@ -81,7 +81,7 @@ def run_loop(tracker: Tracker, seed: int, seconds: float = 30.0, rate_hz: float 
     last_detection = 0.0
     for index in range(1, int(seconds * rate_hz)):
         t = index * dt
-        if getattr(world, 'ended', lambda _: False)(t):
+        if world.ended(t):
             break
         slew = scripted_pan_rate(events, t)
         if slew is not None:
@@ -133,11 +133,6 @@ def _offset(rendered, camera: CameraModel) -> Tuple[float, float]:
         return math.nan, math.nan
     x, y, w, h = rendered.box_xywh
     return (x + w / 2 - camera.width / 2) / camera.width, (y + h / 2 - camera.height / 2) / camera.height
-
-
-def iou(a: Sequence[float], b: Sequence[float]) -> float:
-    """Intersection over union of two x, y, w, h boxes (0 when either is empty)."""
-    return float(box_iou([a], [b])[0])
 
 
 def loop_metrics(run: LoopRun, rate_hz: float = 15.0) -> dict:

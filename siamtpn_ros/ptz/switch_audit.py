@@ -11,6 +11,7 @@ import math
 from dataclasses import asdict, dataclass
 from typing import List, Optional, Sequence
 
+from siamtpn_core.robust.candidates import centre_distance
 from siamtpn_core.robust.decision import Decision, WeighedCandidate
 from siamtpn_core.tracker import TrackState
 from .simulated_loop import iou, LoopFrame, LoopRun
@@ -88,7 +89,7 @@ def explain(frames: Sequence[LoopFrame], onset: int, frames_off: int) -> Switch:
         frame.t, onto, _cause(decision, target), _state_checks(frame.decision or decision), frames_off,
         decision.phase, taken.score, taken.similarity, taken.rival_similarity, taken.gate,
         *((target.score, target.similarity, target.gate) if target else (math.nan,) * 3),
-        _distance(taken.box_xywh, decision.predicted) / side, len(decision.candidates),
+        centre_distance(taken.box_xywh, decision.predicted) / side, len(decision.candidates),
         *((onset.score, onset.similarity, onset.rival_similarity) if onset else (math.nan,) * 3))
 
 
@@ -145,10 +146,6 @@ def _state_checks(decision: Decision) -> str:
     if decision.jump <= 1.0:
         passed.append('near the prediction')
     return ', '.join(passed)
-
-
-def _distance(a: Sequence[float], b: Sequence[float]) -> float:
-    return math.hypot(a[0] + a[2] / 2 - b[0] - b[2] / 2, a[1] + a[3] / 2 - b[1] - b[3] / 2)
 
 
 def switch_record(switch: Switch) -> dict:
