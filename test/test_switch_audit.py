@@ -18,6 +18,7 @@ from robust_scenes import scene
 
 TARGET = (100.0, 100.0, 40.0, 40.0)
 LOOK_ALIKE = (300.0, 100.0, 40.0, 40.0)
+NOTHING = (0.0, 0.0, 0.0, 0.0)  # the truth while no part of the target is in the frame
 
 
 def peak(box, score=0.9, ranked=None, gate=1.0, similarity=0.8, rival=0.1) -> WeighedCandidate:
@@ -81,11 +82,23 @@ def test_the_wrong_choice_made_while_uncertain_is_the_one_explained() -> None:
 
 
 def test_tracking_while_the_target_is_hidden_counts_and_uncertain_frames_do_not() -> None:
-    hidden = frame(0.1, LOOK_ALIKE, TrackState.TRACKING, decided([peak(LOOK_ALIKE)], 0), visible=False)
+    hidden = frame(0.1, LOOK_ALIKE, TrackState.TRACKING, decided([peak(LOOK_ALIKE)], 0), truth=NOTHING,
+                   visible=False)
     held = frame(0.2, LOOK_ALIKE, TrackState.UNCERTAIN, decided([peak(LOOK_ALIKE)], 0))
     [switch] = find_switches(LoopRun([on_target(0.0), hidden, held, on_target(0.3)]))
     assert switch.t == 0.1 and switch.cause == 'target not among the peaks'
     assert math.isnan(switch.target_score)
+
+
+def test_a_box_on_the_part_of_the_target_left_in_the_frame_is_on_the_target() -> None:
+    """Less than half of the target inside the frame (not 'visible'), the box on that part: no switch."""
+    part = (600.0, 100.0, 40.0, 60.0)
+    edge = frame(0.1, (590.0, 98.0, 50.0, 62.0), TrackState.TRACKING, decided([peak(part)], 0), truth=part,
+                 visible=False)
+    assert find_switches(LoopRun([on_target(0.0), edge, on_target(0.2)])) == []
+    beside = frame(0.1, (400.0, 98.0, 50.0, 62.0), TrackState.TRACKING, decided([peak(part)], 0), truth=part,
+                   visible=False)
+    assert len(find_switches(LoopRun([on_target(0.0), beside, on_target(0.2)]))) == 1
 
 
 @pytest.fixture(scope='module')

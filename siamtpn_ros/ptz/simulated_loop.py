@@ -152,7 +152,8 @@ def loop_metrics(run: LoopRun, rate_hz: float = 15.0) -> dict:
         'reacquire_s': {e.kind: reacquire_time(run, e) for e in run.events},
         'mean_iou': float(np.mean([iou(f.box, f.truth) for f in visible])) if visible else math.nan,
         'rms_centring': float(np.sqrt(np.mean(np.sum(offsets ** 2, axis=1)))) if len(offsets) else math.nan,
-        'tracking_while_off': _share(tracking, lambda f: not f.visible or iou(f.box, f.truth) == 0.0),
+        # The truth is the target's part inside the frame (zeros when none is).
+        'tracking_while_off': _share(tracking, lambda f: iou(f.box, f.truth) == 0.0),
         'lost_while_on': _share(lost, lambda f: f.visible and iou(f.box, f.truth) >= 0.3),
     }
 

@@ -50,10 +50,14 @@ class Switch:
 
 
 def off_target(frame: LoopFrame) -> bool:
-    """TRACKING with the box off the true target (or the target out of sight)."""
+    """TRACKING with the box off the part of the true target in the frame (or with none of it there).
+
+    The truth is the target's part inside the frame, zero when none is: a box on the visible part of
+    a target mostly out of the frame is on the target.
+    """
     if frame.state is not TrackState.TRACKING:
         return False
-    return not frame.visible or iou(frame.box, frame.truth) < OFF_TARGET_IOU
+    return iou(frame.box, frame.truth) < OFF_TARGET_IOU
 
 
 def find_switches(run: LoopRun) -> List[Switch]:
@@ -108,12 +112,10 @@ def _first_wrong_decision(frames: Sequence[LoopFrame], onset: int) -> Optional[D
 
 def _box_off(frame: LoopFrame) -> bool:
     winner = frame.decision.winner
-    return not frame.visible or iou(winner.box_xywh, frame.truth) < OFF_TARGET_IOU
+    return iou(winner.box_xywh, frame.truth) < OFF_TARGET_IOU
 
 
 def _target_peak(decision: Decision, frame: LoopFrame) -> Optional[WeighedCandidate]:
-    if not frame.visible:
-        return None
     on = [c for c in decision.candidates if iou(c.box_xywh, frame.truth) >= ON_TARGET_IOU]
     return max(on, key=lambda c: c.value) if on else None
 
