@@ -142,28 +142,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def robust_config(items: Sequence[str]) -> RobustConfig:
-    """Return the robust settings with NAME=VALUE changes, each parsed as the field's own type."""
-    defaults = RobustConfig()
-    changes = {}
-    for item in items:
-        name, _, value = item.partition('=')
-        if not hasattr(defaults, name) or not value:
-            raise ValueError(f'{item!r}: write a RobustConfig field as NAME=VALUE')
-        kind = type(getattr(defaults, name))
-        if value.lower() == 'none':
-            changes[name] = None
-        elif kind is bool:
-            changes[name] = value.lower() in ('1', 'true', 'yes')
-        else:
-            changes[name] = kind(value)
-    return dataclasses.replace(defaults, **changes)
-
-
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        seeds, robust = parse_seeds(args.seeds), robust_config(args.robust)
+        seeds, robust = parse_seeds(args.seeds), RobustConfig.with_settings(args.robust)
     except ValueError as exc:
         print(f'benchmark_lookalikes: {exc}', file=sys.stderr)
         return 2

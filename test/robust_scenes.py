@@ -16,12 +16,15 @@ def view(pan: float = 0.0, tilt: float = 0.0, zoom: float = 1.0, camera: CameraM
     return CameraView(pan, tilt, *camera.intrinsics(zoom))
 
 
-def scene(count: int, target_at, look_alike_at=None, seed: int = 4, size=(360, 640)):
-    """Frames of a sprite over a texture; `target_at(i)` gives its centre (None: out of sight)."""
+def scene(count: int, target_at, look_alike_at=None, seed: int = 4, size=(360, 640), recolour: float = 0.35):
+    """Frames of a sprite over a texture; `target_at(i)` gives its centre (None: out of sight).
+
+    The look-alike is the sprite with each colour channel shifted by up to `recolour` of full scale.
+    """
     rng = np.random.default_rng(seed)
     background = random_texture(rng, *size, shapes=60, shape_scale=60)
     sprite = random_sprite(rng)
-    look_alike = sprite.recoloured(rng, 0.35)
+    look_alike = sprite.recoloured(rng, recolour)
     frames, boxes = [], []
     for i in range(count):
         frame = background.copy()

@@ -1,6 +1,8 @@
 """compare_trackers: every tracker through the same OPE harness; unavailable peers are named, not fatal."""
 import json
 
+import pytest
+
 from conftest import SHARED
 from siamtpn_core.cli.compare_trackers import main
 from siamtpn_core.evaluation.trackers import first_boxes, start_box, STARTS
@@ -47,3 +49,17 @@ def test_the_first_start_is_the_true_box_and_the_others_are_perturbed_around_it(
     assert boxes[0] == truth and len(boxes) == len(STARTS)
     assert boxes[1:] == [start_box(truth, *start) for start in STARTS[1:]]
     assert all(box != truth for box in boxes[1:])
+
+
+def test_robust_settings_reach_the_robust_trackers_only_and_a_wrong_one_is_refused(capsys) -> None:
+    from siamtpn_core.cli.compare_trackers import tracker_factories
+    from siamtpn_core.robust import RobustConfig
+    robust = RobustConfig.with_settings(['own_slack=none', 'redetect=false'])
+    factories = tracker_factories(['siamtpn'], [('default', 'model.pt')], '', ('official', 'robust'),
+                                  robust=robust, backend='torch')
+    assert factories['siamtpn:robust'].keywords['robust'] == robust
+    assert 'robust' not in factories['siamtpn'].keywords
+    with pytest.raises(SystemExit) as refused:
+        main(['--sequences', '.', '--robust', 'own_slack=much'])
+    assert refused.value.code == 2
+    assert 'own_slack takes a float' in capsys.readouterr().err

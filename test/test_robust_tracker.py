@@ -143,9 +143,10 @@ def test_a_target_that_leaves_is_declared_lost_then_found_again_elsewhere(robust
     assert TrackState.LOST in gone and gone[-1] is TrackState.LOST
     back = [i for i, r in enumerate(states[39:], start=40) if r.recovered]
     assert back, 'the target was never re-acquired'
+    assert states[back[0] - 2].state is TrackState.UNCERTAIN  # the match taken, not yet trusted
     assert iou(states[back[0] - 1].box_xywh, boxes[back[0]]) > 0.5
     assert all(iou(r.box_xywh, boxes[i]) > 0.5 for i, r in enumerate(states[back[0]:], start=back[0] + 1))
-    assert back[0] - 40 <= RedetectionSchedule(boxes[19], 640, 360, 5.0).frames_per_sweep + 2
+    assert back[0] - 40 <= RedetectionSchedule(boxes[19], 640, 360, 5.0).frames_per_sweep + 3
 
 
 def test_a_crossing_look_alike_does_not_take_the_track(robust) -> None:
@@ -167,7 +168,9 @@ def test_a_look_alike_met_beside_the_target_is_not_taken_for_it_when_the_target_
     _, look_alike = scene(30, look_alike_at)
 
     def tracking_the_look_alike(rule: bool) -> int:
-        settings = RobustConfig() if rule else RobustConfig(rival_margin=None, reacquire_rival_margin=None)
+        settings = RobustConfig(own_slack=None)  # the rival rule alone
+        if not rule:
+            settings = RobustConfig(rival_margin=None, reacquire_rival_margin=None, own_slack=None)
         tracker = RobustTracker(robust.backend, robust.config, robust.network_config, settings)
         tracker.init(frames[0], boxes[0])
         results = [tracker.track(frame) for frame in frames[1:]]
@@ -177,6 +180,29 @@ def test_a_look_alike_met_beside_the_target_is_not_taken_for_it_when_the_target_
                    for i, r in enumerate(results, start=1))
     assert tracking_the_look_alike(rule=False) >= 10
     assert tracking_the_look_alike(rule=True) == 0
+
+
+def test_a_look_alike_never_met_is_not_taken_for_the_target_when_less_like_it_than_it_stays(robust) -> None:
+    """A look-alike of fairly close colours (above the fixed 0.5, never seen beside the target) comes
+    into view where the target vanished: the target looked far more like itself while followed, so
+    the look-alike is not taken for it; with the fixed threshold alone it is tracked."""
+    def look_alike_at(i):
+        return None if i < 14 else (500 - 12 * (i - 14), 180)
+    frames, boxes = scene(40, lambda i: (300 + 2 * i, 180) if i < 14 else None,
+                          lambda i: look_alike_at(i) or (-200, -200), recolour=0.25)
+    _, look_alike = scene(40, look_alike_at)
+
+    def tracking_the_look_alike(own_slack) -> int:
+        settings = RobustConfig(own_slack=own_slack)
+        tracker = RobustTracker(robust.backend, robust.config, robust.network_config, settings)
+        tracker.init(frames[0], boxes[0])
+        results = [tracker.track(frame) for frame in frames[1:]]
+        assert all(r.state is TrackState.TRACKING and iou(r.box_xywh, boxes[i]) > 0.5
+                   for i, r in enumerate(results[:12], start=1))
+        return sum(r.state is TrackState.TRACKING and look_alike[i] is not None
+                   and iou(r.box_xywh, look_alike[i]) > 0.3 for i, r in enumerate(results, start=1))
+    assert tracking_the_look_alike(own_slack=None) >= 5
+    assert tracking_the_look_alike(own_slack=0.1) == 0
 
 
 def test_a_fast_slew_keeps_the_target_with_the_head_motion_and_loses_it_without(robust) -> None:

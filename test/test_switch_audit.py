@@ -130,9 +130,10 @@ def run_benchmark(*args: str, cwd) -> subprocess.CompletedProcess:
 
 
 def test_the_benchmark_counts_and_explains_the_switches_of_a_seed(tmp_path) -> None:
-    """One seed without the rival rule (which takes look-alikes): the table, the JSON and the audit agree."""
+    """One seed without the look-alike rules (it takes look-alikes): table, JSON and audit agree."""
     result = run_benchmark('--seeds', '10', '--sequences', '', '--output', str(tmp_path / 'out'),
-                           '--robust', 'rival_margin=none', 'reacquire_rival_margin=none', cwd=tmp_path)
+                           '--robust', 'rival_margin=none', 'reacquire_rival_margin=none', 'own_slack=none',
+                           cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     report = json.loads((tmp_path / 'out' / 'lookalikes.json').read_text())
     assert report['robust']['rival_margin'] is None

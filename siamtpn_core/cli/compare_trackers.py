@@ -29,6 +29,7 @@ from ..evaluation.metrics import evaluate, iou
 from ..evaluation.report import format_table, plot_curves, plot_iou_over_time, write_json
 from ..evaluation.trackers import (available_trackers, first_boxes, make_tracker, run_sequence,
                                    SequenceTracker, STARTS)
+from ..robust import RobustConfig
 from ..sequences import groundtruth_array, list_frames, read_rgb, SequenceError
 
 DEFAULT_TRACKERS = 'siamtpn,csrt,kcf,mil,nanotrack'
@@ -60,8 +61,12 @@ def write_procedural_sequences(folder: pathlib.Path, count: int, length: int = 1
 
 def tracker_factories(trackers: Sequence[str], weights: Sequence[Tuple[str, str]], nanotrack_dir: str,
                       modes: Sequence[str] = ('official',), precisions: Sequence[str] = ('fp32',),
+                      robust: Optional[RobustConfig] = None,
                       **settings: object) -> Dict[str, Callable[[], SequenceTracker]]:
-    """Key -> factory for every tracker to run; 'siamtpn': one entry per checkpoint, mode, precision."""
+    """Key -> factory for every tracker to run; 'siamtpn': one entry per checkpoint, mode, precision.
+
+    `robust` (the robust mode's settings) goes to the robust mode's trackers only.
+    """
     factories: Dict[str, Callable[[], SequenceTracker]] = {}
     for name in trackers:
         if name != 'siamtpn':
@@ -72,8 +77,10 @@ def tracker_factories(trackers: Sequence[str], weights: Sequence[Tuple[str, str]
             parts = ('' if single else label, '' if mode == 'official' else mode,
                      precision if len(precisions) > 1 else '')
             label = ' '.join(part for part in parts if part)
+            extra = {'robust': robust} if robust is not None and mode == 'robust' else {}
             factories[f'siamtpn:{label}' if label else 'siamtpn'] = functools.partial(
-                make_tracker, 'siamtpn', path, label=label, mode=mode, precision=precision, **settings)
+                make_tracker, 'siamtpn', path, label=label, mode=mode, precision=precision, **extra,
+                **settings)
     return factories
 
 
@@ -164,9 +171,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument('--trackers', default=DEFAULT_TRACKERS)
     parser.add_argument('--tracker-modes', default='official',
                         help='SiamTPN tracker modes, comma separated: official, robust')
+    parser.add_argument('--robust', nargs='*', default=[], metavar='NAME=VALUE',
+                        help='robust-mode settings to change (RobustConfig fields), e.g. own_slack=none')
     parser.add_argument('--nanotrack-dir', default='', help='folder with the NanoTrack v2 ONNX files')
     parser.add_argument('--output', default='output/peers')
     args = parser.parse_args(argv)
+    try:
+        robust = RobustConfig.with_settings(args.robust)
+    except ValueError as exc:
+        parser.error(str(exc))
     if args.procedural:
         folders = write_procedural_sequences(pathlib.Path(args.output) / 'sequences', args.procedural)
     elif args.sequences:
@@ -182,7 +195,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     names = [t.strip() for t in args.trackers.split(',') if t.strip()]
     modes = [m.strip() for m in args.tracker_modes.split(',') if m.strip()]
     precisions = [p.strip() for p in args.precision.split(',') if p.strip()]
-    factories = tracker_factories(names, weights, args.nanotrack_dir, modes, precisions, backend=args.backend)
+    factories = tracker_factories(names, weights, args.nanotrack_dir, modes, precisions, robust,
+                                  backend=args.backend)
     os.makedirs(args.output, exist_ok=True)
     try:
         compare(folders, factories, args.output, args.starts)

@@ -4,13 +4,13 @@ Distractor handling and the camera's own motion come with it too, each switchabl
 
 Per frame: move the estimate by the head's rotation and zoom (ego-motion), predict the box with a
 constant-velocity filter, search there with the network, take the map's distinct peaks, choose among
-them by score, motion and appearance (template colours against remembered look-alikes), judge the
-state from several frames' evidence and, while LOST, sweep the frame tile by tile until the template
-is found again and confirmed.
+them by score, motion and appearance (template colours against remembered look-alikes, and against
+how much the target has looked like itself), judge the state from several frames' evidence and, while
+LOST, sweep the frame tile by tile until the template is found again and confirmed.
 """
 import math
-from dataclasses import dataclass, field
-from typing import List, Optional, Sequence, Tuple
+from dataclasses import dataclass, field, fields, replace
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -24,6 +24,7 @@ from .candidates import appearance, Candidate, centre_distance, peak_indices, si
 from .decision import Decision, WeighedCandidate
 from .ego_motion import CameraView, transfer_box
 from .motion import BoxMotion
+from .own_likeness import OwnLikeness
 from .quality import FrameEvidence, QualitySettings, TrackQuality
 from .redetection import RedetectionSchedule
 
@@ -53,7 +54,33 @@ class RobustConfig:
     # look-alikes only lower a peak's value). Real look-alike people pass within 0.1 while on target.
     rival_margin: Optional[float] = 0.1
     reacquire_rival_margin: Optional[float] = 0.0
+    # While searching, a box must look as much like the target as the target has looked like itself
+    # on its trusted frames (the low quantile of its own likeness) less this slack, else the frame is a
+    # miss (None: the fixed min_similarity only). Re-acquisition keeps the fixed bar: a target found
+    # again after a while often looks unlike its last trusted frames.
+    own_slack: Optional[float] = 0.1
     quality: QualitySettings = field(default_factory=QualitySettings)
+
+    @classmethod
+    def with_settings(cls, items: Sequence[str]) -> 'RobustConfig':
+        """Return the defaults with NAME=VALUE changes (command lines), each parsed as its field's type."""
+        defaults = cls()
+        changes: Dict[str, object] = {}
+        for item in items:
+            name, _, value = item.partition('=')
+            if name not in {f.name for f in fields(cls)} or name == 'quality' or not value:
+                raise ValueError(f'{item!r}: write a robust-mode setting (RobustConfig field) as NAME=VALUE')
+            kind = type(getattr(defaults, name))
+            try:
+                if value.lower() == 'none':
+                    changes[name] = None
+                elif kind is bool:
+                    changes[name] = value.lower() in ('1', 'true', 'yes')
+                else:
+                    changes[name] = kind(value)
+            except ValueError:
+                raise ValueError(f'{item!r}: {name} takes a {kind.__name__}') from None
+        return replace(defaults, **changes)
 
 
 @dataclass
@@ -85,7 +112,9 @@ class RobustTracker(Tracker):
         self._memory = _Memory(None, None)
         self._schedule: Optional[RedetectionSchedule] = None
         self._confirming: Optional[Box] = None
+        self._reacquired = False  # re-acquired on the last frame: the next TRACKING is a recovery
         self._rivals: List[Candidate] = []  # this frame's look-alike peaks, remembered if it is trusted
+        self._own = OwnLikeness()
         self.last_decision: Optional[Decision] = None  # what the last track() weighed (diagnosis)
 
     @classmethod
@@ -102,7 +131,9 @@ class RobustTracker(Tracker):
         self._memory = _Memory(signature, signature)
         self._motion = BoxMotion(self._state)
         self._quality.reset()
+        self._own.reset()
         self._schedule = self._confirming = None
+        self._reacquired = False
         self.last_decision = None
 
     def reset(self) -> None:
@@ -136,6 +167,8 @@ class RobustTracker(Tracker):
         best, evidence = self._choose(candidates, weighed, predicted)
         state = self._quality.update(evidence, self._quality_settings())
         result = self._conclude(image, candidates[best], state)
+        if state is TrackState.TRACKING:
+            self._own.add(weighed[best].similarity)
         self.last_decision = Decision('search', tuple(predicted), tuple(weighed), best, evidence.ambiguous,
                                       evidence.looks_right, evidence.jump, result.state)
         return result
@@ -175,9 +208,11 @@ class RobustTracker(Tracker):
                                         similar, rival, value))
         return out
 
-    def _looks_right(self, candidate: WeighedCandidate, margin: Optional[float]) -> bool:
-        """Close enough to the target's colours, and not clearly closer to a look-alike met."""
-        return candidate.similarity >= self.robust.min_similarity and (
+    def _looks_right(self, candidate: WeighedCandidate, margin: Optional[float],
+                     slack: Optional[float] = None) -> bool:
+        """As like the target as it has looked like itself, and not clearly closer to a look-alike met."""
+        bar = self._own.bar(self.robust.min_similarity, slack)
+        return candidate.similarity >= bar and (
             margin is None or candidate.rival_similarity - candidate.similarity < margin)
 
     def _choose(self, candidates: List[Candidate], weighed: List[WeighedCandidate],
@@ -193,7 +228,8 @@ class RobustTracker(Tracker):
         evidence = FrameEvidence(score=chosen.score,
                                  jump=centre_distance(chosen.box_xywh, predicted) / max(side, 1.0),
                                  ambiguous=any(v >= 0.7 * values[best] for v in rivals),
-                                 looks_right=self._looks_right(weighed[best], self.robust.rival_margin))
+                                 looks_right=self._looks_right(weighed[best], self.robust.rival_margin,
+                                                               self.robust.own_slack))
         self._rivals = [c for i, c in enumerate(candidates)
                         if i != best and centre_distance(c.box_xywh, chosen.box_xywh) > 1.5 * side
                         and c.ranked >= 0.5 * chosen.ranked and own[i] < own[best] - 0.05]
@@ -248,7 +284,8 @@ class RobustTracker(Tracker):
             self._memory.recent = 0.9 * self._memory.recent + 0.1 * signature
 
     def _set_status(self, state: TrackState, frame_hw: Tuple[int, int]) -> bool:
-        recovered = self._status is TrackState.LOST and state is TrackState.TRACKING
+        recovered = (self._status is TrackState.LOST or self._reacquired) and state is TrackState.TRACKING
+        self._reacquired = False
         if state is TrackState.LOST and self._status is not TrackState.LOST:
             self._schedule = RedetectionSchedule(self._state, frame_hw[1], frame_hw[0],
                                                  self.config.search_factor)
@@ -281,7 +318,7 @@ class RobustTracker(Tracker):
             result = TrackResult(self._state, candidates[best].score, self._status, False)
         else:
             result = self._reacquire(candidates[best])
-        self.last_decision = Decision('reacquire' if result.recovered else 'sweep', tuple(prior),
+        self.last_decision = Decision('reacquire' if self._reacquired else 'sweep', tuple(prior),
                                       tuple(weighed), best, False, best is not None, 0.0, result.state)
         return result
 
@@ -293,12 +330,14 @@ class RobustTracker(Tracker):
         return max(found, key=lambda item: item[0])[1] if found else None
 
     def _reacquire(self, best: Candidate) -> TrackResult:
+        """Take the confirmed match as the target, UNCERTAIN until an ordinary search passes it too."""
         self._state = best.box_xywh
         self._motion = BoxMotion(self._state)
         self._quality.reset(best.score)
         self._schedule = self._confirming = None
-        self._status = TrackState.TRACKING
-        return TrackResult(self._state, best.score, self._status, True)
+        self._status = TrackState.UNCERTAIN
+        self._reacquired = True
+        return TrackResult(self._state, best.score, self._status, False)
 
     # --- the head's motion -------------------------------------------------------------------
     def _follow_camera(self, before: CameraView, after: CameraView) -> None:
