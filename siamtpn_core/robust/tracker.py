@@ -56,9 +56,9 @@ class RobustConfig:
     reacquire_rival_margin: Optional[float] = 0.0
     # While searching, a box must look as much like the target as the target has looked like itself
     # on its trusted frames (the low quantile of its own likeness) less this slack, else the frame is a
-    # miss (None: the fixed min_similarity only). Re-acquisition keeps the fixed bar: a target found
-    # again after a while often looks unlike its last trusted frames.
-    own_slack: Optional[float] = 0.1
+    # miss; None (the default): the fixed min_similarity only. Off because a zoom or an approach changes
+    # the target's colour statistics faster than its record follows (docs/tracking_modes.md).
+    own_slack: Optional[float] = None
     quality: QualitySettings = field(default_factory=QualitySettings)
 
     @classmethod
