@@ -62,4 +62,4 @@ def test_robust_settings_reach_the_robust_trackers_only_and_a_wrong_one_is_refus
     with pytest.raises(SystemExit) as refused:
         main(['--sequences', '.', '--robust', 'own_slack=much'])
     assert refused.value.code == 2
-    assert 'own_slack takes a float' in capsys.readouterr().err
+    assert 'own_slack takes float values' in capsys.readouterr().err

@@ -10,7 +10,7 @@ LOST, sweep the frame tile by tile until the template is found again and confirm
 """
 import math
 from dataclasses import dataclass, field, fields, replace
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Dict, get_args, get_origin, get_type_hints, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -64,13 +64,13 @@ class RobustConfig:
     @classmethod
     def with_settings(cls, items: Sequence[str]) -> 'RobustConfig':
         """Return the defaults with NAME=VALUE changes (command lines), each parsed as its field's type."""
-        defaults = cls()
+        defaults, hints = cls(), get_type_hints(cls)
         changes: Dict[str, object] = {}
         for item in items:
             name, _, value = item.partition('=')
             if name not in {f.name for f in fields(cls)} or name == 'quality' or not value:
                 raise ValueError(f'{item!r}: write a robust-mode setting (RobustConfig field) as NAME=VALUE')
-            kind = type(getattr(defaults, name))
+            kind = _value_type(hints[name])
             try:
                 if value.lower() == 'none':
                     changes[name] = None
@@ -78,9 +78,16 @@ class RobustConfig:
                     changes[name] = value.lower() in ('1', 'true', 'yes')
                 else:
                     changes[name] = kind(value)
-            except ValueError:
-                raise ValueError(f'{item!r}: {name} takes a {kind.__name__}') from None
+            except (TypeError, ValueError):
+                raise ValueError(f'{item!r}: {name} takes {kind.__name__} values') from None
         return replace(defaults, **changes)
+
+
+def _value_type(hint: object) -> type:
+    """Return the type a setting's values take (float for Optional[float])."""
+    if get_origin(hint) is Union:
+        return next(arg for arg in get_args(hint) if arg is not type(None))
+    return hint
 
 
 @dataclass
