@@ -63,3 +63,5 @@ def test_robust_settings_reach_the_robust_trackers_only_and_a_wrong_one_is_refus
         main(['--sequences', '.', '--robust', 'own_slack=much'])
     assert refused.value.code == 2
     assert 'own_slack takes float values' in capsys.readouterr().err
+    with pytest.raises(ValueError, match='candidates takes int values'):
+        RobustConfig.with_settings(['candidates=none'])  # only an optional setting can be switched off

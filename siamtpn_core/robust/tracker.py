@@ -70,9 +70,9 @@ class RobustConfig:
             name, _, value = item.partition('=')
             if name not in {f.name for f in fields(cls)} or name == 'quality' or not value:
                 raise ValueError(f'{item!r}: write a robust-mode setting (RobustConfig field) as NAME=VALUE')
-            kind = _value_type(hints[name])
+            kind, optional = _value_type(hints[name]), get_origin(hints[name]) is Union
             try:
-                if value.lower() == 'none':
+                if value.lower() == 'none' and optional:
                     changes[name] = None
                 elif kind is bool:
                     changes[name] = value.lower() in ('1', 'true', 'yes')
