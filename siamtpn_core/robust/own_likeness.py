@@ -35,7 +35,7 @@ class OwnLikeness:
 
     def bar(self, minimum: float, slack: Optional[float]) -> float:
         """Return the likeness a box needs: the floor less `slack`, never below `minimum`."""
-        floor = self.floor
-        if slack is None or floor is None:
+        if slack is None:  # the rule is off: no quantile on every frame
             return minimum
-        return max(minimum, floor - slack)
+        floor = self.floor
+        return minimum if floor is None else max(minimum, floor - slack)
