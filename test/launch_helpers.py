@@ -10,7 +10,7 @@ import asyncio
 import functools
 import os
 import time
-from typing import Callable, Dict, List, Optional, Sequence, Tuple, TypeVar, Union
+from typing import Callable, Dict, Iterator, List, Optional, Sequence, Tuple, TypeVar, Union
 
 import pytest
 
@@ -142,3 +142,11 @@ def while_launch_runs(event_loop: asyncio.AbstractEventLoop, function: Callable[
     launch fixture has returned, and reads their output there.
     """
     return event_loop.run_until_complete(event_loop.run_in_executor(None, functools.partial(function, *args)))
+
+
+def launched_tracker(launch: LaunchFixture,
+                     event_loop: asyncio.AbstractEventLoop) -> Iterator[LaunchedTracker]:
+    """Yield a client of the launch fixture's tracker_node and close it after (a module fixture's body)."""
+    node = while_launch_runs(event_loop, LaunchedTracker, launch[1])
+    yield node
+    node.close()

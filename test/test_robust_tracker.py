@@ -14,7 +14,7 @@ from siamtpn_core.robust.tracker import shape_change_penalty
 from siamtpn_core.synthetic import paste_sprite, random_sprite
 from siamtpn_core.tracker import Tracker, TrackState
 from siamtpn_ros.ptz.ptz_scene import HeadState, PtzWorld
-from siamtpn_ros.ptz.simulated_loop import iou
+from siamtpn_ros.ptz.simulated_loop import iou, run_loop
 from robust_scenes import centre, scene, view
 
 
@@ -186,11 +186,11 @@ def test_a_look_alike_never_met_is_not_taken_for_the_target_when_less_like_it_th
     """A look-alike of fairly close colours (above the fixed 0.5, never seen beside the target) comes
     into view where the target vanished: the target looked far more like itself while followed, so
     the look-alike is not taken for it; with the fixed threshold alone it is tracked."""
-    def look_alike_at(i):
-        return None if i < 14 else (500 - 12 * (i - 14), 180)
-    frames, boxes = scene(40, lambda i: (300 + 2 * i, 180) if i < 14 else None,
+    def look_alike_at(i):  # the target is followed for 2 s (30 frames make its record), then vanishes
+        return None if i < 34 else (500 - 12 * (i - 34), 180)
+    frames, boxes = scene(60, lambda i: (280 + 2 * i, 180) if i < 34 else None,
                           lambda i: look_alike_at(i) or (-200, -200), recolour=0.25)
-    _, look_alike = scene(40, look_alike_at)
+    _, look_alike = scene(60, look_alike_at)
 
     def tracking_the_look_alike(own_slack) -> int:
         settings = RobustConfig(own_slack=own_slack)
@@ -198,11 +198,24 @@ def test_a_look_alike_never_met_is_not_taken_for_the_target_when_less_like_it_th
         tracker.init(frames[0], boxes[0])
         results = [tracker.track(frame) for frame in frames[1:]]
         assert all(r.state is TrackState.TRACKING and iou(r.box_xywh, boxes[i]) > 0.5
-                   for i, r in enumerate(results[:12], start=1))
+                   for i, r in enumerate(results[:32], start=1))
         return sum(r.state is TrackState.TRACKING and look_alike[i] is not None
                    and iou(r.box_xywh, look_alike[i]) > 0.3 for i, r in enumerate(results, start=1))
     assert tracking_the_look_alike(own_slack=None) >= 5
     assert tracking_the_look_alike(own_slack=0.1) == 0
+
+
+def test_a_zoom_that_changes_the_targets_colours_does_not_lose_it_with_the_own_likeness_rule(robust) -> None:
+    """The demo's scene: in its first 2 s the head zooms onto a small target, whose colour likeness falls
+    within a frame (0.96 to 0.78) while the network stays sure. The own-likeness rule waits for a record
+    of 30 frames and lowers its bar as the box's size leaves the sizes recorded: the target is kept."""
+    tracker = RobustTracker(robust.backend, robust.config, robust.network_config, RobustConfig(own_slack=0.1))
+    run = run_loop(tracker, 7, seconds=3.0, target_speed=1.0, distractors=2)
+    sides = [math.sqrt(f.truth[2] * f.truth[3]) for f in run.frames]
+    assert sides[-1] > 2 * sides[0]  # the zoom happened
+    assert min(f.decision.candidates[f.decision.chosen].similarity for f in run.frames) < 0.85
+    assert all(f.state is TrackState.TRACKING for f in run.frames)
+    assert np.mean([iou(f.box, f.truth) for f in run.frames]) > 0.7
 
 
 def test_a_fast_slew_keeps_the_target_with_the_head_motion_and_loses_it_without(robust) -> None:

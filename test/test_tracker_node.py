@@ -61,9 +61,7 @@ def test_raw_encodings_give_core_boxes_bit_identical(ros_env, project_checkpoint
 @pytest.fixture(scope='module')
 def shared_node(tracker_launch: launch_helpers.LaunchFixture,
                 event_loop: asyncio.AbstractEventLoop) -> Iterator[launch_helpers.LaunchedTracker]:
-    node = launch_helpers.while_launch_runs(event_loop, launch_helpers.LaunchedTracker, tracker_launch[1])
-    yield node
-    node.close()
+    yield from launch_helpers.launched_tracker(tracker_launch, event_loop)
 
 
 @pytest.mark.launch(fixture=tracker_launch, shutdown=True)
@@ -108,6 +106,10 @@ def test_bad_parameter_values_and_types_are_refused(shared_node):
     results = client.set_parameters('tracker_node', {'robust_size_penalty': 'strong'})
     assert not results[0].successful
     results = client.set_parameters('tracker_node', {'robust_window_influence': 0.5})
+    assert not results[0].successful and 'restart' in results[0].reason
+    results = client.set_parameters('tracker_node', {'robust_own_slack': 'tight'})
+    assert not results[0].successful
+    results = client.set_parameters('tracker_node', {'robust_own_slack': 0.1})
     assert not results[0].successful and 'restart' in results[0].reason
 
 

@@ -56,8 +56,8 @@ class RobustConfig:
     reacquire_rival_margin: Optional[float] = 0.0
     # While searching, a box must look as much like the target as the target has looked like itself
     # on its trusted frames (the low quantile of its own likeness) less this slack, else the frame is a
-    # miss; None (the default): the fixed min_similarity only. Off because a zoom or an approach changes
-    # the target's colour statistics faster than its record follows (docs/tracking_modes.md).
+    # miss; None (the default): the fixed min_similarity only. Off by default: 0.1 cuts the loop's
+    # look-alike switches by four fifths but costs the real sequences 0.006 AUC (docs/tracking_modes.md).
     own_slack: Optional[float] = None
     quality: QualitySettings = field(default_factory=QualitySettings)
 
@@ -175,7 +175,7 @@ class RobustTracker(Tracker):
         state = self._quality.update(evidence, self._quality_settings())
         result = self._conclude(image, candidates[best], state)
         if state is TrackState.TRACKING:
-            self._own.add(weighed[best].similarity)
+            self._own.add(weighed[best].similarity, math.sqrt(self._state[2] * self._state[3]))
         self.last_decision = Decision('search', tuple(predicted), tuple(weighed), best, evidence.ambiguous,
                                       evidence.looks_right, evidence.jump, result.state)
         return result
@@ -218,7 +218,8 @@ class RobustTracker(Tracker):
     def _looks_right(self, candidate: WeighedCandidate, margin: Optional[float],
                      slack: Optional[float] = None) -> bool:
         """As like the target as it has looked like itself, and not clearly closer to a look-alike met."""
-        bar = self._own.bar(self.robust.min_similarity, slack)
+        bar = self._own.bar(self.robust.min_similarity, slack,
+                            math.sqrt(candidate.box_xywh[2] * candidate.box_xywh[3]))
         return candidate.similarity >= bar and (
             margin is None or candidate.rival_similarity - candidate.similarity < margin)
 

@@ -35,6 +35,9 @@ DEFAULTS: Dict[str, Tuple[Any, str]] = {
                                                          'score map'),
     'robust_size_penalty': (ROBUST.size_penalty, 'robust mode: penalty on a change of box size or aspect '
                                                  "ratio between frames (SiamRPN's penalty_k); 0: none"),
+    'robust_own_slack': (-1.0, 'robust mode: a searched box must look as much like the target as it has '
+                               'looked like itself, less this slack (0.1 keeps look-alikes out); negative: '
+                               'off'),
     'ego_motion': (True, 'robust mode: move the search by the head motion seen on joint_states (with '
                          'camera_info for the focal length)'),
     'pan_joint': ('pan_joint', 'name of the pan joint in joint_states (radians, positive turns left)'),
@@ -53,7 +56,7 @@ DEFAULTS: Dict[str, Tuple[Any, str]] = {
 RESTART_ONLY = ('weights', 'backend', 'precision', 'threads', 'search_size', 'template_size', 'crop',
                 'search_factor', 'template_factor', 'hanning_factor', 'compressed', 'image_reliability',
                 'tracker_mode', 'robust_motion', 'robust_distractors', 'robust_redetect', 'ego_motion',
-                'robust_window_influence', 'robust_size_penalty',
+                'robust_window_influence', 'robust_size_penalty', 'robust_own_slack',
                 'pan_joint', 'tilt_joint')
 
 _CHECKS: Dict[str, Tuple[Callable[[Any], bool], str]] = {
@@ -65,6 +68,7 @@ _CHECKS: Dict[str, Tuple[Callable[[Any], bool], str]] = {
     'hanning_factor': (lambda v: 0 <= v <= 1, 'must be in [0, 1]'),
     'robust_window_influence': (lambda v: 0 <= v <= 1, 'must be in [0, 1]'),
     'robust_size_penalty': (lambda v: 0 <= v <= 10, 'must be in [0, 10]'),
+    'robust_own_slack': (lambda v: v <= 1, 'must be <= 1 (negative: off)'),
     'score_threshold': (lambda v: 0 <= v <= 1, 'must be in [0, 1]'),
     'lost_after_frames': (lambda v: v >= 1, 'must be >= 1'),
     'max_frame_age_ms': (lambda v: v >= 0, 'must be >= 0'),
