@@ -207,7 +207,7 @@ def test_a_look_alike_never_met_is_not_taken_for_the_target_when_less_like_it_th
 
 def test_a_zoom_that_changes_the_targets_colours_does_not_lose_it_with_the_own_likeness_rule(robust) -> None:
     """The demo's scene: in its first 2 s the head zooms onto a small target, whose colour likeness falls
-    within a frame (0.96 to 0.78) while the network stays sure. The own-likeness rule waits for a record
+    within a frame (0.92 to 0.78) while the network stays sure. The own-likeness rule waits for a record
     of 30 frames and lowers its bar as the box's size leaves the sizes recorded: the target is kept."""
     tracker = RobustTracker(robust.backend, robust.config, robust.network_config, RobustConfig(own_slack=0.1))
     run = run_loop(tracker, 7, seconds=3.0, target_speed=1.0, distractors=2)
