@@ -6,7 +6,7 @@ import pytest
 
 import launch_helpers  # first: it skips the module where launch_pytest is not installed
 import launch_pytest
-from robust_scenes import scene
+from robust_scenes import look_alike_after_the_target
 from siamtpn_core.checkpoint import DEFAULT_MODEL
 from siamtpn_core.robust import RobustConfig, RobustTracker
 from tracker_harness import encode
@@ -33,10 +33,7 @@ def own_slack_node(own_slack_launch: launch_helpers.LaunchFixture,
 def test_the_node_refuses_a_look_alike_as_the_core_tracker_with_the_same_slack_does(own_slack_node):
     """The target is followed for 2 s and vanishes; a look-alike of close colours comes in. The node's
     states equal the core tracker's with own_slack 0.1, which differ from those without the rule."""
-    def look_alike_at(i):
-        return None if i < 34 else (500 - 12 * (i - 34), 180)
-    frames, boxes = scene(60, lambda i: (280 + 2 * i, 180) if i < 34 else None,
-                          lambda i: look_alike_at(i) or (-200, -200), recolour=0.25)
+    frames, boxes, _ = look_alike_after_the_target()
 
     def core_states(own_slack):
         core = RobustTracker.from_checkpoint(str(DEFAULT_MODEL), robust=RobustConfig(own_slack=own_slack))

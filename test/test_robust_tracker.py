@@ -15,7 +15,7 @@ from siamtpn_core.synthetic import paste_sprite, random_sprite
 from siamtpn_core.tracker import Tracker, TrackState
 from siamtpn_ros.ptz.ptz_scene import HeadState, PtzWorld
 from siamtpn_ros.ptz.simulated_loop import iou, run_loop
-from robust_scenes import centre, scene, view
+from robust_scenes import centre, look_alike_after_the_target, scene, view
 
 
 @pytest.fixture(scope='module')
@@ -186,11 +186,7 @@ def test_a_look_alike_never_met_is_not_taken_for_the_target_when_less_like_it_th
     """A look-alike of fairly close colours (above the fixed 0.5, never seen beside the target) comes
     into view where the target vanished: the target looked far more like itself while followed, so
     the look-alike is not taken for it; with the fixed threshold alone it is tracked."""
-    def look_alike_at(i):  # the target is followed for 2 s (30 frames make its record), then vanishes
-        return None if i < 34 else (500 - 12 * (i - 34), 180)
-    frames, boxes = scene(60, lambda i: (280 + 2 * i, 180) if i < 34 else None,
-                          lambda i: look_alike_at(i) or (-200, -200), recolour=0.25)
-    _, look_alike = scene(60, look_alike_at)
+    frames, boxes, look_alike = look_alike_after_the_target()
 
     def tracking_the_look_alike(own_slack) -> int:
         settings = RobustConfig(own_slack=own_slack)

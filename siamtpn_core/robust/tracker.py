@@ -57,7 +57,8 @@ class RobustConfig:
     # While searching, a box must look as much like the target as the target has looked like itself
     # on its trusted frames (the low quantile of its own likeness) less this slack, else the frame is a
     # miss; None (the default): the fixed min_similarity only. Off by default: 0.1 cuts the loop's
-    # look-alike switches by four fifths but costs the real sequences 0.006 AUC (docs/tracking_modes.md).
+    # look-alike switches by a half to four fifths but costs the real sequences 0.006 AUC
+    # (docs/tracking_modes.md).
     own_slack: Optional[float] = None
     quality: QualitySettings = field(default_factory=QualitySettings)
 
