@@ -10,7 +10,9 @@ import pytest
 
 from conftest import require, SEQUENCES
 from ros_harness import Client, start_node, stop_node
-from siamtpn_ros.ptz.closed_loop import centring_errors, Recording, served_in_time, wait_until_alone
+from siamtpn_ros.ptz.closed_loop import (CAMERA_INFO_TOPIC, centring_errors, COMMAND_TOPIC, ORACLE_TOPIC,
+                                         Recorder, Recording, served_in_time, wait_for_wiring,
+                                         wait_until_alone)
 from siamtpn_ros.ptz.ptz_scene import CameraModel
 from siamtpn_ros.ptz.sequence_loop import run_sequence_loop, sequence_metrics, sim_parameters
 from siamtpn_ros.ptz.video_sources import open_source
@@ -33,6 +35,31 @@ def test_a_loop_does_not_start_beside_a_simulator_already_running_on_its_domain(
         stop_node(leftover)
     assert leftover.returncode == 0
     wait_until_alone(timeout_s=30.0)   # gone: the next loop may start
+
+
+def test_a_loop_is_played_only_once_the_controller_hears_the_detections(ros_env, tmp_path) -> None:
+    """Detections sent before the controller's subscription matched are lost: the head would stand still."""
+    wait_until_alone(timeout_s=30.0)
+    sim = start_node('ptz_sim_node', ros_env, {'rate_hz': 5.0, 'wait_for_command': True},
+                     remaps=[f'cmd:={COMMAND_TOPIC}'], log_path=str(tmp_path / 'sim.log'))
+    recorder = Recorder(Recording(640, 360), relay=True)
+    controller = None
+    try:
+        assert recorder.spin_until(lambda: recorder.recording.truth, 60), open(sim.log_path).read()
+        expected = f'missing: ptz_controller_node subscribed to {ORACLE_TOPIC}'
+        with pytest.raises(RuntimeError, match=expected) as failure:
+            wait_for_wiring(recorder, [sim], ORACLE_TOPIC, timeout_s=2.0)
+        assert 'ptz_sim_node' not in str(failure.value)   # the simulator's side is wired
+        remaps = [f'detection:={ORACLE_TOPIC}', f'camera_info:={CAMERA_INFO_TOPIC}']
+        controller = start_node('ptz_controller_node', ros_env, {}, remaps=remaps,
+                                log_path=str(tmp_path / 'controller.log'))
+        wait_for_wiring(recorder, [sim, controller], ORACLE_TOPIC, timeout_s=60.0)
+        assert recorder.oracle.get_subscription_count() >= 2
+    finally:
+        recorder.close()
+        for process in (controller, sim):
+            if process is not None:
+                stop_node(process)
 
 
 def test_closed_loop_on_a_shared_sequence_keeps_the_target_in_the_window(ros_env, tmp_path) -> None:

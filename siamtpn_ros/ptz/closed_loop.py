@@ -22,6 +22,8 @@ from ..common.launching import start_node, stop_node
 RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
 ORACLE_TOPIC = '/oracle/detection'
 TRACKER_TOPIC = '/tracker_node/detection'
+COMMAND_TOPIC = '/ptz_controller_node/cmd'
+CAMERA_INFO_TOPIC, JOINTS_TOPIC = '/camera/camera_info', '/joint_states'
 
 
 def _box(msg: Detection2D) -> Tuple[float, float, float, float]:
@@ -59,8 +61,8 @@ class Recorder(ClientNode):
         n.create_subscription(Detection2D, '/groundtruth', self._on_truth, RELIABLE)
         detection_topic = ORACLE_TOPIC if relay else TRACKER_TOPIC
         n.create_subscription(Detection2D, detection_topic, self._on_detection, RELIABLE)
-        n.create_subscription(JointState, '/ptz_controller_node/cmd', self._on_command, RELIABLE)
-        n.create_subscription(JointState, '/joint_states', self._on_joints, RELIABLE)
+        n.create_subscription(JointState, COMMAND_TOPIC, self._on_command, RELIABLE)
+        n.create_subscription(JointState, JOINTS_TOPIC, self._on_joints, RELIABLE)
         n.create_subscription(DiagnosticArray, '/tracker_node/timing', self._on_timing, RELIABLE)
 
     def _on_truth(self, msg: Detection2D) -> None:
@@ -128,10 +130,10 @@ def run_oracle_loop(duration_s: float, sim: Dict[str, object], controller: Dict[
     os.makedirs(log_dir, exist_ok=True)
     wait_until_alone()
     processes = [
-        start_node('ptz_sim_node', sim, remaps=['cmd:=/ptz_controller_node/cmd'], env=env,
+        start_node('ptz_sim_node', sim, remaps=[f'cmd:={COMMAND_TOPIC}'], env=env,
                    log_path=os.path.join(log_dir, 'ptz_sim_node.log')),
         start_node('ptz_controller_node', controller,
-                   remaps=[f'detection:={ORACLE_TOPIC}', 'camera_info:=/camera/camera_info'], env=env,
+                   remaps=[f'detection:={ORACLE_TOPIC}', f'camera_info:={CAMERA_INFO_TOPIC}'], env=env,
                    log_path=os.path.join(log_dir, 'ptz_controller_node.log')),
     ]
     recorder = Recorder(recording, relay=True)
@@ -157,6 +159,36 @@ def _wait_for_frames(recorder: Recorder, processes, timeout_s: float = 60.0) -> 
         if time.monotonic() > deadline or any(p.poll() is not None for p in processes):
             raise RuntimeError('the simulator did not start (see its log)')
         recorder.spin_for(0.1)
+    wait_for_wiring(recorder, processes, ORACLE_TOPIC, max(1.0, deadline - time.monotonic()))
+
+
+def missing_links(recorder: Recorder, detection_topic: str) -> List[str]:
+    """Name the links of the loop not in place yet; empty once detections and head poses reach it.
+
+    Detections published before the controller's subscription matched are lost (volatile QoS): a run
+    started then has the head standing still at first while every frame looks served.
+    """
+    def subscribes(node_name: str, topic: str) -> bool:
+        return any(info.node_name == node_name
+                   for info in recorder.node.get_subscriptions_info_by_topic(topic))
+    links = [('ptz_controller_node', topic) for topic in (detection_topic, CAMERA_INFO_TOPIC, JOINTS_TOPIC)]
+    missing = [f'{node} subscribed to {topic}' for node, topic in links + [('ptz_sim_node', COMMAND_TOPIC)]
+               if not subscribes(node, topic)]
+    # The recorder's own detection subscription is one match; the controller's is the second.
+    if recorder.oracle is not None and recorder.oracle.get_subscription_count() < 2:
+        missing.append(f"the oracle's {detection_topic} publisher matched by ptz_controller_node")
+    return missing
+
+
+def wait_for_wiring(recorder: Recorder, processes, detection_topic: str, timeout_s: float) -> None:
+    """Wait until `missing_links` is empty; a RuntimeError naming what is missing when `timeout_s` passes."""
+    deadline = time.monotonic() + timeout_s
+    while missing := missing_links(recorder, detection_topic):
+        if any(p.poll() is not None for p in processes):
+            raise RuntimeError('a node of the loop stopped before the loop was wired (see the logs)')
+        if time.monotonic() > deadline:
+            raise RuntimeError(f'the loop was not wired after {timeout_s:.0f} s, missing: {"; ".join(missing)}')
+        recorder.spin_for(0.05)
 
 
 def centring_errors(recording: Recording) -> np.ndarray:

@@ -20,8 +20,8 @@ from tqdm import tqdm
 
 from ..common.client_node import ClientNode
 from ..common.launching import start_node, stop_node
-from .closed_loop import (centring_errors, ORACLE_TOPIC, Recorder, Recording, TRACKER_TOPIC,
-                          wait_until_alone)
+from .closed_loop import (centring_errors, COMMAND_TOPIC, ORACLE_TOPIC, Recorder, Recording, TRACKER_TOPIC,
+                          wait_for_wiring, wait_until_alone)
 from .ptz_scene import HeadState
 from .video_world import WindowGeometry
 
@@ -48,6 +48,7 @@ def run_sequence_loop(sim: Dict[str, object], frames: int, env: Dict[str, str], 
     try:
         _wait(recorder, processes, lambda: recording.truth and (detector == 'oracle' or recording.timings),
               'the simulator (or the tracker) did not start', 120.0)
+        wait_for_wiring(recorder, processes, ORACLE_TOPIC if detector == 'oracle' else TRACKER_TOPIC, 60.0)
         if detector == 'tracker':
             _set_target(recorder)
         asked = time.time()
@@ -70,7 +71,7 @@ def _start_nodes(sim, detector: str, controller, tracker, env, log_dir: str) -> 
     else:
         remaps += [f'detection:={TRACKER_TOPIC}', 'tracker_state:=/tracker_node/state']
     processes = [
-        start_node('ptz_sim_node', sim, remaps=['cmd:=/ptz_controller_node/cmd'], env=env,
+        start_node('ptz_sim_node', sim, remaps=[f'cmd:={COMMAND_TOPIC}'], env=env,
                    log_path=os.path.join(log_dir, 'ptz_sim_node.log')),
         start_node('ptz_controller_node', controller, remaps=remaps, env=env,
                    log_path=os.path.join(log_dir, 'ptz_controller_node.log'))]
