@@ -201,6 +201,32 @@ def test_a_look_alike_never_met_is_not_taken_for_the_target_when_less_like_it_th
     assert tracking_the_look_alike(own_slack=0.1) == 0
 
 
+@pytest.mark.parametrize('seed', [4, 5])
+def test_a_look_alike_of_the_targets_own_colours_met_beside_it_is_told_apart_by_the_target_model(
+        robust, seed) -> None:
+    """The look-alike (colour likeness 0.92-0.95: too close to be remembered as a rival) stands beside the
+    target, then moves onto the spot where the target vanished: by colours alone it is tracked with full
+    confidence; the target model, which learnt it as one of the other peaks, never takes it."""
+    def look_alike_at(i):
+        return (390, 180) if i < 12 else (max(390 - 10 * (i - 11), 330), 180)
+    frames, boxes = scene(30, lambda i: (300 + 2 * i, 180) if i < 12 else None, look_alike_at, seed=seed,
+                          recolour=0.1)
+    _, look_alike = scene(30, look_alike_at, seed=seed, recolour=0.1)
+    assert similarity(appearance(frames[0], boxes[0]), appearance(frames[0], look_alike[0])) > 0.9
+
+    def tracking_the_look_alike(target_model: bool) -> int:
+        tracker = RobustTracker(robust.backend, robust.config, robust.network_config,
+                                RobustConfig(target_model=target_model))
+        tracker.init(frames[0], boxes[0])
+        results = [tracker.track(frame) for frame in frames[1:]]
+        assert all(r.state is TrackState.TRACKING and iou(r.box_xywh, boxes[i]) > 0.5
+                   for i, r in enumerate(results[:11], start=1))
+        return sum(r.state is TrackState.TRACKING and iou(r.box_xywh, look_alike[i]) > 0.3
+                   for i, r in enumerate(results, start=1))
+    assert tracking_the_look_alike(target_model=False) >= 10
+    assert tracking_the_look_alike(target_model=True) == 0
+
+
 def test_a_zoom_that_changes_the_targets_colours_does_not_lose_it_with_the_own_likeness_rule(robust) -> None:
     """The demo's scene: in its first 2 s the head zooms onto a small target, whose colour likeness falls
     within a frame (0.92 to 0.78) while the network stays sure. The own-likeness rule waits for a record

@@ -23,6 +23,7 @@ class WeighedCandidate:
     similarity: float   # colour likeness to the target (Bhattacharyya, 1: the same)
     rival_similarity: float  # likeness to the closest remembered look-alike
     value: float        # what the choice maximised
+    learnt: float = 1.0  # the online target model's place for it (0: like other peaks, 1: the target)
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,7 @@ from .decision import Decision, WeighedCandidate
 from .ego_motion import CameraView, transfer_box
 from .motion import BoxMotion
 from .own_likeness import OwnLikeness
+from .target_model import descriptor, TargetModel
 from .quality import FrameEvidence, QualitySettings, TrackQuality
 from .redetection import RedetectionSchedule
 
@@ -60,6 +61,12 @@ class RobustConfig:
     # look-alike switches by a half to four fifths but costs the real sequences 0.006 AUC
     # (docs/tracking_modes.md).
     own_slack: Optional[float] = None
+    # A discriminant learnt online between the target's trusted boxes and the other peaks of those frames
+    # (target_model.py): it weighs each peak's value, and a box it places below `target_model_bar`
+    # (0: like the other peaks, 1: like the target) does not look right.
+    target_model: bool = False
+    target_model_weight: float = 0.5
+    target_model_bar: float = 0.5
     quality: QualitySettings = field(default_factory=QualitySettings)
 
     @classmethod
@@ -123,6 +130,8 @@ class RobustTracker(Tracker):
         self._reacquired = False  # re-acquired on the last frame: the next TRACKING is a recovery
         self._rivals: List[Candidate] = []  # this frame's look-alike peaks, remembered if it is trusted
         self._own = OwnLikeness()
+        self._model = TargetModel()
+        self._others: List[Candidate] = []  # this frame's peaks away from the chosen one
         self.last_decision: Optional[Decision] = None  # what the last track() weighed (diagnosis)
 
     @classmethod
@@ -140,6 +149,9 @@ class RobustTracker(Tracker):
         self._motion = BoxMotion(self._state)
         self._quality.reset()
         self._own.reset()
+        self._model.reset()
+        if self.robust.target_model:
+            self._model.add(descriptor(np.asarray(image), self._state))
         self._schedule = self._confirming = None
         self._reacquired = False
         self.last_decision = None
@@ -211,9 +223,12 @@ class RobustTracker(Tracker):
                 likeness = similar - self.robust.distractor_weight * rival
             else:
                 similar, rival, likeness = 1.0, 0.0, 1.0
-            value = (candidate.ranked if gated else candidate.score) * gate * max(likeness, 0.01)
+            learnt = self._learnt_likeness(image, candidate.box_xywh)
+            weight = self.robust.target_model_weight
+            value = (candidate.ranked if gated else candidate.score) * gate * max(likeness, 0.01) \
+                * (1 - weight + weight * learnt)
             out.append(WeighedCandidate(candidate.box_xywh, candidate.score, candidate.ranked, gate,
-                                        similar, rival, value))
+                                        similar, rival, value, learnt))
         return out
 
     def _looks_right(self, candidate: WeighedCandidate, margin: Optional[float],
@@ -221,8 +236,16 @@ class RobustTracker(Tracker):
         """As like the target as it has looked like itself, and not clearly closer to a look-alike met."""
         bar = self._own.bar(self.robust.min_similarity, slack,
                             math.sqrt(candidate.box_xywh[2] * candidate.box_xywh[3]))
-        return candidate.similarity >= bar and (
+        return candidate.similarity >= bar and candidate.learnt >= self._learnt_bar() and (
             margin is None or candidate.rival_similarity - candidate.similarity < margin)
+
+    def _learnt_likeness(self, image: np.ndarray, box: Sequence[float]) -> float:
+        if not self.robust.target_model or not self._model.active:
+            return 1.0
+        return self._model.likeness(descriptor(image, box))
+
+    def _learnt_bar(self) -> float:
+        return self.robust.target_model_bar if self.robust.target_model else 0.0
 
     def _choose(self, candidates: List[Candidate], weighed: List[WeighedCandidate],
                 predicted: Sequence[float]) -> Tuple[int, FrameEvidence]:
@@ -239,9 +262,11 @@ class RobustTracker(Tracker):
                                  ambiguous=any(v >= 0.7 * values[best] for v in rivals),
                                  looks_right=self._looks_right(weighed[best], self.robust.rival_margin,
                                                                self.robust.own_slack))
-        self._rivals = [c for i, c in enumerate(candidates)
-                        if i != best and centre_distance(c.box_xywh, chosen.box_xywh) > 1.5 * side
-                        and c.ranked >= 0.5 * chosen.ranked and own[i] < own[best] - 0.05]
+        apart = [i for i, c in enumerate(candidates)
+                 if i != best and centre_distance(c.box_xywh, chosen.box_xywh) > 1.5 * side]
+        self._others = [candidates[i] for i in apart]
+        self._rivals = [candidates[i] for i in apart
+                        if candidates[i].ranked >= 0.5 * chosen.ranked and own[i] < own[best] - 0.05]
         return best, evidence
 
     def _gate(self, box: Sequence[float], predicted: Sequence[float], side: float) -> float:
@@ -266,6 +291,9 @@ class RobustTracker(Tracker):
             self._refresh_look(image)
             if self.robust.distractors:
                 self._remember_rivals(image)
+            if self.robust.target_model:
+                self._model.add(descriptor(image, self._state),
+                                [descriptor(image, c.box_xywh) for c in self._others])
         elif state is TrackState.UNCERTAIN and self.robust.motion:
             # Coast on the prediction, slowing down: an untrusted box must not teach the filter a motion.
             self._motion.slow_down(0.8)
