@@ -145,6 +145,7 @@ def test_the_benchmark_counts_and_explains_the_switches_of_a_seed(tmp_path) -> N
     assert run['frames_tracking_off'] == sum(s['frames_off'] for s in run['switches'])
     assert summary['tracking_off_share'] == pytest.approx(run['frames_tracking_off'] / run['frames_tracking'])
     assert '| procedural | 1 |' in (tmp_path / 'out' / 'lookalikes.md').read_text()
+    assert all(s['taken_learnt'] == 1.0 for s in run['switches'])   # the target model is off: no say
 
 
 def test_the_benchmark_refuses_unknown_settings_and_bad_seeds(tmp_path) -> None:

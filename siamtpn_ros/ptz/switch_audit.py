@@ -47,6 +47,8 @@ class Switch:
     onset_score: float = math.nan    # the peak taken on the first TRACKING frame off the target
     onset_similarity: float = math.nan
     onset_rival_similarity: float = math.nan
+    taken_learnt: float = math.nan   # the online target model's place for the taken peak and the target's
+    target_learnt: float = math.nan
 
 
 def off_target(frame: LoopFrame) -> bool:
@@ -94,7 +96,8 @@ def explain(frames: Sequence[LoopFrame], onset: int, frames_off: int) -> Switch:
         decision.phase, taken.score, taken.similarity, taken.rival_similarity, taken.gate,
         *((target.score, target.similarity, target.gate) if target else (math.nan,) * 3),
         centre_distance(taken.box_xywh, decision.predicted) / side, len(decision.candidates),
-        *((onset.score, onset.similarity, onset.rival_similarity) if onset else (math.nan,) * 3))
+        *((onset.score, onset.similarity, onset.rival_similarity) if onset else (math.nan,) * 3),
+        taken_learnt=taken.learnt, target_learnt=target.learnt if target else math.nan)
 
 
 def _first_wrong_decision(frames: Sequence[LoopFrame], onset: int) -> Optional[Decision]:
