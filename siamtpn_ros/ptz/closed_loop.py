@@ -187,7 +187,8 @@ def wait_for_wiring(recorder: Recorder, processes, detection_topic: str, timeout
         if any(p.poll() is not None for p in processes):
             raise RuntimeError('a node of the loop stopped before the loop was wired (see the logs)')
         if time.monotonic() > deadline:
-            raise RuntimeError(f'the loop was not wired after {timeout_s:.0f} s, missing: {"; ".join(missing)}')
+            raise RuntimeError(f'the loop was not wired after {timeout_s:.0f} s, '
+                               f'missing: {"; ".join(missing)}')
         recorder.spin_for(0.05)
 
 
