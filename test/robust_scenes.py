@@ -48,3 +48,17 @@ def look_alike_after_the_target(count: int = 60, followed: int = 34):
                           lambda i: look_alike_at(i) or (-200, -200), recolour=0.25)
     _, look_alike = scene(count, look_alike_at)
     return frames, boxes, look_alike
+
+
+def close_look_alike_beside_then_in_place(seed: int = 4, count: int = 30):
+    """Return frames, target boxes and look-alike boxes: a look-alike of nearly the target's colours.
+
+    It stands 1.6 sides from the target (colour likeness 0.92-0.95: too close to be remembered as a
+    rival), then moves onto the spot where the target vanished after 12 frames.
+    """
+    def look_alike_at(i):
+        return (390, 180) if i < 12 else (max(390 - 10 * (i - 11), 330), 180)
+    frames, boxes = scene(count, lambda i: (300 + 2 * i, 180) if i < 12 else None, look_alike_at, seed=seed,
+                          recolour=0.1)
+    _, look_alike = scene(count, look_alike_at, seed=seed, recolour=0.1)
+    return frames, boxes, look_alike

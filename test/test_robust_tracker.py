@@ -15,7 +15,8 @@ from siamtpn_core.synthetic import paste_sprite, random_sprite
 from siamtpn_core.tracker import Tracker, TrackState
 from siamtpn_ros.ptz.ptz_scene import HeadState, PtzWorld
 from siamtpn_ros.ptz.simulated_loop import iou, run_loop
-from robust_scenes import centre, look_alike_after_the_target, scene, view
+from robust_scenes import (centre, close_look_alike_beside_then_in_place, look_alike_after_the_target, scene,
+                           view)
 
 
 @pytest.fixture(scope='module')
@@ -207,11 +208,7 @@ def test_a_look_alike_of_the_targets_own_colours_met_beside_it_is_told_apart_by_
     """The look-alike (colour likeness 0.92-0.95: too close to be remembered as a rival) stands beside the
     target, then moves onto the spot where the target vanished: by colours alone it is tracked with full
     confidence; the target model, which learnt it as one of the other peaks, never takes it."""
-    def look_alike_at(i):
-        return (390, 180) if i < 12 else (max(390 - 10 * (i - 11), 330), 180)
-    frames, boxes = scene(30, lambda i: (300 + 2 * i, 180) if i < 12 else None, look_alike_at, seed=seed,
-                          recolour=0.1)
-    _, look_alike = scene(30, look_alike_at, seed=seed, recolour=0.1)
+    frames, boxes, look_alike = close_look_alike_beside_then_in_place(seed)
     assert similarity(appearance(frames[0], boxes[0]), appearance(frames[0], look_alike[0])) > 0.9
 
     def tracking_the_look_alike(target_model: bool) -> int:

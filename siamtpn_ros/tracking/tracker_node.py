@@ -148,6 +148,7 @@ class TrackerNode(Node):
                                               window_influence=self._param('robust_window_influence'),
                                               size_penalty=self._param('robust_size_penalty'),
                                               own_slack=own_slack if own_slack >= 0 else None,
+                                              target_model=self._param('robust_target_model'),
                                               ego_motion=self._param('ego_motion'))
         kind = RobustTracker if self._param('tracker_mode') == 'robust' else Tracker
         try:

@@ -38,6 +38,8 @@ DEFAULTS: Dict[str, Tuple[Any, str]] = {
     'robust_own_slack': (-1.0, 'robust mode: a searched box must look as much like the target as it has '
                                'looked like itself, less this slack (0.1 keeps look-alikes out); negative: '
                                'off'),
+    'robust_target_model': (False, 'robust mode: learn online what tells the target from the other peaks '
+                                   'seen beside it, and refuse a box placed nearer those'),
     'ego_motion': (True, 'robust mode: move the search by the head motion seen on joint_states (with '
                          'camera_info for the focal length)'),
     'pan_joint': ('pan_joint', 'name of the pan joint in joint_states (radians, positive turns left)'),
@@ -56,7 +58,7 @@ DEFAULTS: Dict[str, Tuple[Any, str]] = {
 RESTART_ONLY = ('weights', 'backend', 'precision', 'threads', 'search_size', 'template_size', 'crop',
                 'search_factor', 'template_factor', 'hanning_factor', 'compressed', 'image_reliability',
                 'tracker_mode', 'robust_motion', 'robust_distractors', 'robust_redetect', 'ego_motion',
-                'robust_window_influence', 'robust_size_penalty', 'robust_own_slack',
+                'robust_window_influence', 'robust_size_penalty', 'robust_own_slack', 'robust_target_model',
                 'pan_joint', 'tilt_joint')
 
 _CHECKS: Dict[str, Tuple[Callable[[Any], bool], str]] = {
