@@ -149,7 +149,9 @@ def test_ros2_run_param_topic_and_service_as_the_readme_says(cli):
     node = cli.start(run, 'tracker_node')
     backend = cli.until(readme_command('ros2 param get /tracker_node backend'), lambda r: 'auto' in r.stdout)
     assert 'String value is: auto' in backend.stdout, backend.stdout + backend.stderr
-    refused = cli.run(_box_command(truth[0]))
+    # Each ros2 command is a new process that discovers the graph anew: on a loaded core the set that
+    # follows a successful get can still answer 'Node not found' (CI, 2026-12-24).
+    refused = cli.until(_box_command(truth[0]), lambda r: 'Node not found' not in r.stderr)
     assert refused.returncode == 0  # ros2 param set exits 0 and says why on stderr
     assert 'Setting parameter failed' in refused.stderr and 'no frame received yet' in refused.stderr
     go = _frames(cli, sequence)
