@@ -146,16 +146,22 @@ class Head(Scene):
         """
         from selenium.webdriver.common.keys import Keys
         tolerance = math.radians(tolerance_deg)
-        for _ in range(12):
-            pan, tilt, zoom = self.wait_still().position[:3]
+        # On a loaded core a short hold can end before its first command reaches the head: a hold that
+        # moved nothing is held twice as long the next time (up to 8x), until one moves the head.
+        boost, previous = 1.0, None
+        for _ in range(16):
+            pose = self.wait_still().position[:3]
+            moved = previous is None or max(abs(a - b) for a, b in zip(pose, previous)) > 1e-3
+            boost, previous = (1.0 if moved else min(2 * boost, 8.0)), pose
+            pan, tilt, zoom = pose
             if zoom > 1.05:
-                self.hold(driver, '-', min(1.0, (zoom - 1.0) / 0.4))
+                self.hold(driver, '-', min(1.0, boost * (zoom - 1.0) / 0.4))
             elif abs(pan) > tolerance:
                 self.hold(driver, Keys.ARROW_RIGHT if pan > 0 else Keys.ARROW_LEFT,
-                          min(1.0, 0.8 * abs(pan) * zoom / SPEED))
+                          min(1.0, boost * 0.8 * abs(pan) * zoom / SPEED))
             elif abs(tilt) > tolerance:
                 self.hold(driver, Keys.ARROW_DOWN if tilt < 0 else Keys.ARROW_UP,
-                          min(1.0, 0.8 * abs(tilt) * zoom / SPEED))
+                          min(1.0, boost * 0.8 * abs(tilt) * zoom / SPEED))
             else:
                 return self.pose()
         raise AssertionError(f'the head did not come home: pan, tilt, zoom {self.pose().position[:3]}')
