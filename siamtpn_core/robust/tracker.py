@@ -25,9 +25,9 @@ from .decision import Decision, WeighedCandidate
 from .ego_motion import CameraView, transfer_box
 from .motion import BoxMotion
 from .own_likeness import OwnLikeness
-from .target_model import descriptor, TargetModel
 from .quality import FrameEvidence, QualitySettings, TrackQuality
 from .redetection import RedetectionSchedule
+from .target_model import descriptor, TargetModel
 
 Box = Tuple[float, float, float, float]
 CameraMotion = Tuple[CameraView, CameraView]  # the views of the previous and of this frame
@@ -63,7 +63,8 @@ class RobustConfig:
     own_slack: Optional[float] = None
     # A discriminant learnt online between the target's trusted boxes and the other peaks of those frames
     # (target_model.py): it weighs each peak's value, and a box it places below `target_model_bar`
-    # (0: like the other peaks, 1: like the target) does not look right.
+    # (0: like the other peaks, 1: like the target) does not look right. Off by default: on the loop's
+    # seeds 3000-3049 no fewer switches, and the six shared sequences lose 0.015 AUC (tracking_modes.md).
     target_model: bool = False
     target_model_weight: float = 0.5
     target_model_bar: float = 0.5
