@@ -132,7 +132,8 @@ class RobustTracker(Tracker):
         self._rivals: List[Candidate] = []  # this frame's look-alike peaks, remembered if it is trusted
         self._own = OwnLikeness()
         self._model = TargetModel()
-        self._others: List[Candidate] = []  # this frame's peaks away from the chosen one
+        self._peak_looks: List[Optional[np.ndarray]] = []  # this frame's peaks' target-model descriptors
+        self._other_looks: List[Optional[np.ndarray]] = []  # those of the peaks away from the chosen one
         self.last_decision: Optional[Decision] = None  # what the last track() weighed (diagnosis)
 
     @classmethod
@@ -216,15 +217,17 @@ class RobustTracker(Tracker):
                gated: bool) -> List[WeighedCandidate]:
         """Each peak's motion gate, appearance and the value the choice maximises."""
         side = math.sqrt(predicted[2] * predicted[3])
+        self._peak_looks = [descriptor(image, c.box_xywh) if self.robust.target_model else None
+                            for c in candidates]
         out = []
-        for candidate in candidates:
+        for candidate, look in zip(candidates, self._peak_looks):
             gate = self._gate(candidate.box_xywh, predicted, side) if gated else 1.0
             if self.robust.distractors:
                 similar, rival = self._memory.likeness(appearance(image, candidate.box_xywh))
                 likeness = similar - self.robust.distractor_weight * rival
             else:
                 similar, rival, likeness = 1.0, 0.0, 1.0
-            learnt = self._learnt_likeness(image, candidate.box_xywh)
+            learnt = self._learnt_likeness(look)
             weight = self.robust.target_model_weight
             value = (candidate.ranked if gated else candidate.score) * gate * max(likeness, 0.01) \
                 * (1 - weight + weight * learnt)
@@ -240,10 +243,10 @@ class RobustTracker(Tracker):
         return candidate.similarity >= bar and candidate.learnt >= self._learnt_bar() and (
             margin is None or candidate.rival_similarity - candidate.similarity < margin)
 
-    def _learnt_likeness(self, image: np.ndarray, box: Sequence[float]) -> float:
+    def _learnt_likeness(self, look: Optional[np.ndarray]) -> float:
         if not self.robust.target_model or not self._model.active:
             return 1.0
-        return self._model.likeness(descriptor(image, box))
+        return self._model.likeness(look)
 
     def _learnt_bar(self) -> float:
         return self.robust.target_model_bar if self.robust.target_model else 0.0
@@ -265,7 +268,7 @@ class RobustTracker(Tracker):
                                                                self.robust.own_slack))
         apart = [i for i, c in enumerate(candidates)
                  if i != best and centre_distance(c.box_xywh, chosen.box_xywh) > 1.5 * side]
-        self._others = [candidates[i] for i in apart]
+        self._other_looks = [self._peak_looks[i] for i in apart]
         self._rivals = [candidates[i] for i in apart
                         if candidates[i].ranked >= 0.5 * chosen.ranked and own[i] < own[best] - 0.05]
         return best, evidence
@@ -293,8 +296,7 @@ class RobustTracker(Tracker):
             if self.robust.distractors:
                 self._remember_rivals(image)
             if self.robust.target_model:
-                self._model.add(descriptor(image, self._state),
-                                [descriptor(image, c.box_xywh) for c in self._others])
+                self._model.add(descriptor(image, self._state), self._other_looks)
         elif state is TrackState.UNCERTAIN and self.robust.motion:
             # Coast on the prediction, slowing down: an untrusted box must not teach the filter a motion.
             self._motion.slow_down(0.8)
