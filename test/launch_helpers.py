@@ -25,7 +25,7 @@ from launch.event_handlers import OnProcessExit, OnShutdown  # noqa: E402
 from launch_pytest.actions import ReadyToTest  # noqa: E402
 from launch_ros.actions import Node  # noqa: E402
 
-from tracker_harness import tracker_parameters, TrackerClient  # noqa: E402
+from tracker_harness import encode, tracker_parameters, TrackerClient  # noqa: E402
 
 T = TypeVar('T')
 # What a launch fixture returns: its launch description, then the LaunchedNodes (and anything the test needs).
@@ -127,12 +127,27 @@ def tracker(weights: Optional[Union[str, os.PathLike]], **parameters) -> Launche
                         remaps=[('image', '/test/image')])
 
 
+def robust_tracker(**parameters) -> LaunchedNode:
+    """Return tracker_node in robust mode at its own thresholds (the core tracker's), fed on /test/image."""
+    return LaunchedNode('tracker_node', {'backend': 'torch', 'tracker_mode': 'robust',
+                                         'image_reliability': 'reliable', 'max_frame_age_ms': 0.0,
+                                         **parameters},
+                        remaps=[('image', '/test/image')])
+
+
 class LaunchedTracker(TrackerClient):
     """The tracker tests' client (`TrackerClient`) of a launched tracker_node, and what launch saw of it."""
 
     def __init__(self, launched: LaunchedNode) -> None:
         self.launched = launched
         super().__init__(launched.output)
+
+    def states(self, frames: Sequence[object], box: Sequence[float]) -> List[str]:
+        """Feed `frames` in lockstep, the target set to `box` on the first; the state after each later one."""
+        self.publish(encode(frames[0], 'rgb8'))
+        ok, reason = self.set_target(list(box))
+        assert ok, reason
+        return [self.publish(encode(frame, 'rgb8'))['state'] for frame in frames[1:]]
 
 
 def while_launch_runs(event_loop: asyncio.AbstractEventLoop, function: Callable[..., T], *args) -> T:

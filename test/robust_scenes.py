@@ -1,7 +1,8 @@
 """Scripted scenes and geometry helpers shared by the robust-mode tests."""
 import numpy as np
 
-from siamtpn_core.robust import CameraView
+from siamtpn_core.checkpoint import DEFAULT_MODEL
+from siamtpn_core.robust import CameraView, RobustConfig, RobustTracker
 from siamtpn_core.synthetic import paste_sprite, random_sprite, random_texture
 from siamtpn_ros.ptz.ptz_scene import CameraModel
 
@@ -50,15 +51,23 @@ def look_alike_after_the_target(count: int = 60, followed: int = 34):
     return frames, boxes, look_alike
 
 
-def close_look_alike_beside_then_in_place(seed: int = 4, count: int = 30):
-    """Return frames, target boxes and look-alike boxes: a look-alike of nearly the target's colours.
+def look_alike_beside_then_in_place(recolour: float, seed: int = 4, count: int = 30):
+    """Return frames, target boxes and look-alike boxes of a look-alike beside the target, then in its place.
 
-    It stands 1.6 sides from the target (colour likeness 0.92-0.95: too close to be remembered as a
-    rival), then moves onto the spot where the target vanished after 12 frames.
+    The look-alike stands 1.6 sides from the target, then moves onto the spot where the target vanished
+    after 12 frames. At `recolour` 0.1 its colour likeness is 0.92-0.95 (seeds 4 and 5): too close to be
+    remembered as a rival.
     """
     def look_alike_at(i):
         return (390, 180) if i < 12 else (max(390 - 10 * (i - 11), 330), 180)
     frames, boxes = scene(count, lambda i: (300 + 2 * i, 180) if i < 12 else None, look_alike_at, seed=seed,
-                          recolour=0.1)
-    _, look_alike = scene(count, look_alike_at, seed=seed, recolour=0.1)
+                          recolour=recolour)
+    _, look_alike = scene(count, look_alike_at, seed=seed, recolour=recolour)
     return frames, boxes, look_alike
+
+
+def core_states(settings: RobustConfig, frames, box) -> list:
+    """Run the default model's robust tracker with `settings` over `frames` from `box`; each later state."""
+    core = RobustTracker.from_checkpoint(str(DEFAULT_MODEL), robust=settings)
+    core.init(frames[0], box)
+    return [core.track(frame).state.value for frame in frames[1:]]

@@ -6,18 +6,13 @@ import pytest
 
 import launch_helpers  # first: it skips the module where launch_pytest is not installed
 import launch_pytest
-from robust_scenes import close_look_alike_beside_then_in_place
-from siamtpn_core.checkpoint import DEFAULT_MODEL
-from siamtpn_core.robust import RobustConfig, RobustTracker
-from tracker_harness import encode
+from robust_scenes import core_states, look_alike_beside_then_in_place
+from siamtpn_core.robust import RobustConfig
 
 
 @launch_pytest.fixture(scope='module')
 def target_model_launch(ros_env: dict) -> launch_helpers.LaunchFixture:
-    tracker = launch_helpers.LaunchedNode(
-        'tracker_node', {'backend': 'torch', 'tracker_mode': 'robust', 'image_reliability': 'reliable',
-                         'max_frame_age_ms': 0.0, 'robust_target_model': True},
-        remaps=[('image', '/test/image')])
+    tracker = launch_helpers.robust_tracker(robust_target_model=True)
     return launch_helpers.isolated(ros_env, tracker)
 
 
@@ -33,18 +28,7 @@ def target_model_node(target_model_launch: launch_helpers.LaunchFixture,
 def test_the_node_tells_a_close_look_alike_from_the_target_as_the_core_tracker_does(target_model_node):
     """A look-alike of nearly the target's colours stands beside it, then takes its place: the node's
     states equal the core tracker's with the target model, which differ from those without it."""
-    frames, boxes, _ = close_look_alike_beside_then_in_place()
-
-    def core_states(target_model: bool):
-        settings = RobustConfig(target_model=target_model)
-        core = RobustTracker.from_checkpoint(str(DEFAULT_MODEL), robust=settings)
-        core.init(frames[0], boxes[0])
-        return [core.track(frame).state.value for frame in frames[1:]]
-    expected = core_states(True)
-    assert expected != core_states(False)  # the scene tells the two apart
-
-    target_model_node.publish(encode(frames[0], 'rgb8'))
-    ok, reason = target_model_node.set_target(list(boxes[0]))
-    assert ok, reason
-    states = [target_model_node.publish(encode(frame, 'rgb8'))['state'] for frame in frames[1:]]
-    assert states == expected
+    frames, boxes, _ = look_alike_beside_then_in_place(recolour=0.1)
+    expected = core_states(RobustConfig(target_model=True), frames, boxes[0])
+    assert expected != core_states(RobustConfig(target_model=False), frames, boxes[0])  # tells them apart
+    assert target_model_node.states(frames, boxes[0]) == expected

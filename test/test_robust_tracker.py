@@ -15,8 +15,7 @@ from siamtpn_core.synthetic import paste_sprite, random_sprite
 from siamtpn_core.tracker import Tracker, TrackState
 from siamtpn_ros.ptz.ptz_scene import HeadState, PtzWorld
 from siamtpn_ros.ptz.simulated_loop import iou, run_loop
-from robust_scenes import (centre, close_look_alike_beside_then_in_place, look_alike_after_the_target, scene,
-                           view)
+from robust_scenes import centre, look_alike_after_the_target, look_alike_beside_then_in_place, scene, view
 
 
 @pytest.fixture(scope='module')
@@ -160,46 +159,38 @@ def test_a_crossing_look_alike_does_not_take_the_track(robust) -> None:
     assert min(overlaps(robust)) > 0.3
 
 
+def tracking_the_look_alike(robust: RobustTracker, settings: RobustConfig, frames, boxes, look_alike,
+                            followed: int) -> int:
+    """Track a scene with `settings`: the frames TRACKING on the look-alike.
+
+    The target must be TRACKING, and tracked, on the `followed` frames after the first.
+    """
+    tracker = RobustTracker(robust.backend, robust.config, robust.network_config, settings)
+    tracker.init(frames[0], boxes[0])
+    results = [tracker.track(frame) for frame in frames[1:]]
+    assert all(r.state is TrackState.TRACKING and iou(r.box_xywh, boxes[i]) > 0.5
+               for i, r in enumerate(results[:followed], start=1))
+    return sum(r.state is TrackState.TRACKING and look_alike[i] is not None
+               and iou(r.box_xywh, look_alike[i]) > 0.3 for i, r in enumerate(results, start=1))
+
+
 def test_a_look_alike_met_beside_the_target_is_not_taken_for_it_when_the_target_is_gone(robust) -> None:
     """The look-alike stands 1.6 sides away (remembered as a rival), then moves onto the spot where the
     target vanished: without the rival rule it is tracked with full confidence, with it never."""
-    def look_alike_at(i):
-        return (390, 180) if i < 12 else (max(390 - 10 * (i - 11), 330), 180)
-    frames, boxes = scene(30, lambda i: (300 + 2 * i, 180) if i < 12 else None, look_alike_at)
-    _, look_alike = scene(30, look_alike_at)
-
-    def tracking_the_look_alike(rule: bool) -> int:
-        settings = RobustConfig(own_slack=None)  # the rival rule alone
-        if not rule:
-            settings = RobustConfig(rival_margin=None, reacquire_rival_margin=None, own_slack=None)
-        tracker = RobustTracker(robust.backend, robust.config, robust.network_config, settings)
-        tracker.init(frames[0], boxes[0])
-        results = [tracker.track(frame) for frame in frames[1:]]
-        assert all(r.state is TrackState.TRACKING and iou(r.box_xywh, boxes[i]) > 0.5
-                   for i, r in enumerate(results[:11], start=1))
-        return sum(r.state is TrackState.TRACKING and iou(r.box_xywh, look_alike[i]) > 0.3
-                   for i, r in enumerate(results, start=1))
-    assert tracking_the_look_alike(rule=False) >= 10
-    assert tracking_the_look_alike(rule=True) == 0
+    scene_ = look_alike_beside_then_in_place(recolour=0.35)
+    without = RobustConfig(rival_margin=None, reacquire_rival_margin=None, own_slack=None)
+    assert tracking_the_look_alike(robust, without, *scene_, followed=11) >= 10
+    rule_alone = RobustConfig(own_slack=None)
+    assert tracking_the_look_alike(robust, rule_alone, *scene_, followed=11) == 0
 
 
 def test_a_look_alike_never_met_is_not_taken_for_the_target_when_less_like_it_than_it_stays(robust) -> None:
     """A look-alike of fairly close colours (above the fixed 0.5, never seen beside the target) comes
     into view where the target vanished: the target looked far more like itself while followed, so
     the look-alike is not taken for it; with the fixed threshold alone it is tracked."""
-    frames, boxes, look_alike = look_alike_after_the_target()
-
-    def tracking_the_look_alike(own_slack) -> int:
-        settings = RobustConfig(own_slack=own_slack)
-        tracker = RobustTracker(robust.backend, robust.config, robust.network_config, settings)
-        tracker.init(frames[0], boxes[0])
-        results = [tracker.track(frame) for frame in frames[1:]]
-        assert all(r.state is TrackState.TRACKING and iou(r.box_xywh, boxes[i]) > 0.5
-                   for i, r in enumerate(results[:32], start=1))
-        return sum(r.state is TrackState.TRACKING and look_alike[i] is not None
-                   and iou(r.box_xywh, look_alike[i]) > 0.3 for i, r in enumerate(results, start=1))
-    assert tracking_the_look_alike(own_slack=None) >= 5
-    assert tracking_the_look_alike(own_slack=0.1) == 0
+    scene_ = look_alike_after_the_target()
+    assert tracking_the_look_alike(robust, RobustConfig(own_slack=None), *scene_, followed=32) >= 5
+    assert tracking_the_look_alike(robust, RobustConfig(own_slack=0.1), *scene_, followed=32) == 0
 
 
 @pytest.mark.parametrize('seed', [4, 5])
@@ -208,20 +199,10 @@ def test_a_look_alike_of_the_targets_own_colours_met_beside_it_is_told_apart_by_
     """The look-alike (colour likeness 0.92-0.95: too close to be remembered as a rival) stands beside the
     target, then moves onto the spot where the target vanished: by colours alone it is tracked with full
     confidence; the target model, which learnt it as one of the other peaks, never takes it."""
-    frames, boxes, look_alike = close_look_alike_beside_then_in_place(seed)
+    frames, boxes, look_alike = scene_ = look_alike_beside_then_in_place(recolour=0.1, seed=seed)
     assert similarity(appearance(frames[0], boxes[0]), appearance(frames[0], look_alike[0])) > 0.9
-
-    def tracking_the_look_alike(target_model: bool) -> int:
-        tracker = RobustTracker(robust.backend, robust.config, robust.network_config,
-                                RobustConfig(target_model=target_model))
-        tracker.init(frames[0], boxes[0])
-        results = [tracker.track(frame) for frame in frames[1:]]
-        assert all(r.state is TrackState.TRACKING and iou(r.box_xywh, boxes[i]) > 0.5
-                   for i, r in enumerate(results[:11], start=1))
-        return sum(r.state is TrackState.TRACKING and iou(r.box_xywh, look_alike[i]) > 0.3
-                   for i, r in enumerate(results, start=1))
-    assert tracking_the_look_alike(target_model=False) >= 10
-    assert tracking_the_look_alike(target_model=True) == 0
+    assert tracking_the_look_alike(robust, RobustConfig(target_model=False), *scene_, followed=11) >= 10
+    assert tracking_the_look_alike(robust, RobustConfig(target_model=True), *scene_, followed=11) == 0
 
 
 def test_a_zoom_that_changes_the_targets_colours_does_not_lose_it_with_the_own_likeness_rule(robust) -> None:
