@@ -25,6 +25,7 @@ DEFAULT_TESTS=(
   test/test_dds_round_trip.py
   test/test_image_conversion.py test/test_bag_replay_node.py test/test_bag_tools.py
   test/test_ptz_sim_node.py test/test_ptz_sim_recording.py test/test_ptz_controller_node.py
+  test/test_ptz_controller_camera_info.py
   test/test_ptz_manual_input.py test/test_ptz_closed_loop.py test/test_ptz_video_loop.py
   test/test_operator_pick.py test/test_demo.py test/test_demo_sequence.py test/test_readme_commands.py
   test/test_operator_console.py test/test_console_manual_control.py

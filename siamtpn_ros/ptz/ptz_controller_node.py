@@ -43,6 +43,9 @@ DEFAULTS = {
 # The tracker states in which it has a target (IDLE: none); manual input then stops it first.
 TARGET_STATES = ('TRACKING', 'UNCERTAIN', 'LOST')
 POSE_MAX_AGE_S = 0.5   # a centre move stops when joint_states are older than this
+# The first detection waits this long at most for the camera's CameraInfo: longer than Fast DDS's
+# participant announcement period (3 s), within which a camera started beside the node is discovered.
+CAMERA_INFO_WAIT_S = 3.5
 THROTTLE_S = 2.0
 
 
@@ -98,6 +101,8 @@ class PtzControllerNode(Node):
         self.law = PtzLaw(axis, zoom, 1.0 / v['rate_hz'], v['feedforward'], v['compensate_latency'])
         self.fresh_detection = False
         self.camera: Optional[CameraInfo] = None
+        self.camera_heard = False   # any CameraInfo arrived, usable or not
+        self.camera_wait_since: Optional[float] = None
         self.detection: Optional[Detection2D] = None
         self.detection_time = 0.0
         self.active = False
@@ -112,7 +117,7 @@ class PtzControllerNode(Node):
         self.cmd_pub = self.create_publisher(JointState, '~/cmd', 10)
         self.twist_pub = self.create_publisher(Twist, '~/cmd_twist', 10)
         self.create_subscription(Detection2D, 'detection', self._on_detection, 10)
-        self.create_subscription(CameraInfo, 'camera_info', self._on_camera_info, 10)
+        self.camera_sub = self.create_subscription(CameraInfo, 'camera_info', self._on_camera_info, 10)
         self.state_sub = self.create_subscription(String, 'tracker_state', self._on_tracker_state,
                                                   TRACKER_STATE_QOS)
         self.create_subscription(JointState, 'joint_states', self._on_joint_states, 10)
@@ -141,8 +146,32 @@ class PtzControllerNode(Node):
         return SetParametersResult(successful=True)
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
+        self.camera_heard = True
         if msg.k[0] > 0 and msg.k[4] > 0 and msg.width > 0 and msg.height > 0:
+            if self.camera is None and self.active:
+                self.law.reset()   # the target's rate so far was reckoned with the parameters' camera
             self.camera = msg
+
+    def _awaiting_camera_info(self, now: float) -> bool:
+        """Whether to hold detections: no CameraInfo yet, and the wait for it is not over.
+
+        The parameters' camera would put a 640 x 360 image's centre far off (a 1280 x 720 one's) and
+        send the head away at full rate, and a camera started beside this node may take Fast DDS's
+        announcement period (3 s) to be discovered: its CameraInfo is worth waiting for.
+        """
+        if self.camera_heard:
+            return False
+        if self.camera_wait_since is None:
+            self.camera_wait_since = now
+            self.get_logger().info(f'holding detections until the first CameraInfo on '
+                                   f'{self.camera_sub.topic_name} (at most {CAMERA_INFO_WAIT_S:.1f} s)')
+        if now - self.camera_wait_since < CAMERA_INFO_WAIT_S:
+            return True
+        self.camera_heard = True
+        self.get_logger().warning(f'no CameraInfo on {self.camera_sub.topic_name} within '
+                                  f'{CAMERA_INFO_WAIT_S:.1f} s: using hfov_deg, image_width and '
+                                  'image_height until one arrives')
+        return False
 
     def _on_joint_states(self, msg: JointState) -> None:
         stamp = seconds_of(msg.header)
@@ -281,7 +310,8 @@ class PtzControllerNode(Node):
             self._publish(*manual)
             self.active = True
             return
-        if self.detection is None or self._detection_age() > self.values['timeout_s']:
+        if self.detection is None or self._detection_age() > self.values['timeout_s'] \
+                or self._awaiting_camera_info(now):
             self._stop()
             return
         bbox = self.detection.bbox

@@ -6,8 +6,9 @@ recording waits on its first frame until the first command, then plays once: a r
 sequence's frames from there.
 
 The recording waits on its first frame until the first command or `/ptz_sim_node/play`: the runner
-calls play once the target is set, since a controller holding for an uncertain tracker might never
-command the head.
+waits for the controller's first command (it holds detections until the camera's CameraInfo comes)
+and calls play after it, or after a bound, since a controller holding for an uncertain tracker might
+never command the head.
 """
 import math
 import os
@@ -26,6 +27,7 @@ from .ptz_scene import HeadState
 from .video_world import WindowGeometry
 
 DETECTORS = ('oracle', 'tracker')
+FIRST_COMMAND_WAIT_S = 10.0   # past the controller's own wait for CameraInfo (3.5 s)
 
 
 def sim_parameters(sequence: str, fps: float, width: int = 640, height: int = 360) -> Dict[str, object]:
@@ -51,6 +53,9 @@ def run_sequence_loop(sim: Dict[str, object], frames: int, env: Dict[str, str], 
         wait_for_wiring(recorder, processes, ORACLE_TOPIC if detector == 'oracle' else TRACKER_TOPIC, 60.0)
         if detector == 'tracker':
             _set_target(recorder)
+        # The controller's first command starts the recording itself, once it has the camera's
+        # intrinsics; play is for a controller that holds (an uncertain tracker) or never heard them.
+        recorder.spin_until(lambda: recording.commands, FIRST_COMMAND_WAIT_S)
         asked = time.time()
         start_playback(recorder)
         start = min([asked] + [c[0] for c in recording.commands[:1]])  # the oracle's first command may lead
