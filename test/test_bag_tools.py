@@ -98,5 +98,6 @@ def test_the_run_summary_counts_switches_and_frames_followed_off_the_target() ->
                     init_stamp=-1)
     summary = summarize(run)
     assert (summary['switches'], summary['frames_tracking_off_target']) == (3, 4)
+    assert 'rms_centring_error' not in summary   # no images: no image size, no centre to measure from
     assert 'switches' not in summarize(RunRecord(frames=[0], timings={0: {'state': 'TRACKING',
                                                                           'total_ms': '1'}}, init_stamp=-1))

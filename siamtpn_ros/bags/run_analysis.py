@@ -87,7 +87,8 @@ def summarize(run: RunRecord) -> Dict[str, float]:
         predicted = np.asarray([run.detections[s][0] if s in run.detections else (math.nan,) * 4
                                 for s in with_truth])
         out['mean_iou'] = float(iou(predicted, truth).mean())
-        out['rms_centring_error'] = rms_centring_error(truth, run.size)
+        if all(run.size):   # the size comes with the images: a run without them has no centre
+            out['rms_centring_error'] = rms_centring_error(truth, run.size)
     return out
 
 
