@@ -1,7 +1,8 @@
 # tracker_node parameters (ros2 run siamtpn_ros tracker_node --ros-args --params-file tracker.yaml).
 tracker_node:
   ros__parameters:
-    weights: ""               # checkpoint: official .pth.tar, bare state_dict or siamtpn_ros; "": the default model
+    weights: ""               # checkpoint: official .pth.tar, bare state_dict or siamtpn_ros; "": the model below
+    model: "default"          # the shipped model without weights: default (the accurate one) or fast
     backend: auto             # auto: the fastest that runs on this kind of CPU (siamtpn_core/backends/auto.py);
                               # or torch (fp32 reference, official equivalence), onnxruntime, openvino, amx, avx2
     precision: auto           # auto (the backend's fastest here), fp32, bf16 (openvino, amx),
@@ -9,8 +10,8 @@ tracker_node:
     threads: 1
     search_size: 0            # 0: the size the checkpoint was trained for (320 for official models)
     template_size: 0          # 0: the checkpoint's own (80)
-    search_factor: 5.0
-    template_factor: 1.5
+    search_factor: 0.0        # crop side / sqrt(box area); 0: the checkpoint's own (5.0 for official models)
+    template_factor: 0.0      # 0: the checkpoint's own (1.5)
     hanning_factor: 0.01      # official mode's cosine window weight (robust mode: robust_window_influence)
     score_threshold: 0.3      # below: no detection published for that frame
     lost_after_frames: 5      # weak frames in a row before the state turns LOST

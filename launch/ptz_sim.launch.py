@@ -1,6 +1,6 @@
 """The closed loop without hardware: ptz_sim_node as the camera, tracker_node, ptz_controller_node.
 
-    ros2 launch siamtpn_ros ptz_sim.launch.py [weights:=/path/ckpt] [seed:=7] [target_speed:=1.0]
+    ros2 launch siamtpn_ros ptz_sim.launch.py [weights:=CKPT | model:=fast] [seed:=7] [target_speed:=1.0]
     ros2 launch siamtpn_ros ptz_sim.launch.py sequence:=DIR_OR_BAG [sequence_fps:=10.0] [rate_hz:=10.0]
 (`sequence`: the digital PTZ over a recording instead of the procedural world; it stays on its first
 frame until the head is first commanded.) `bridge:=mavlink|onvif` also sends the commands to a real head.
@@ -30,7 +30,9 @@ def generate_launch_description() -> LaunchDescription:
     config = os.path.join(get_package_share_directory('siamtpn_ros'), 'config')
     return LaunchDescription([
         DeclareLaunchArgument('weights', default_value='',
-                              description='SiamTPN checkpoint; empty: the shipped default model'),
+                              description='SiamTPN checkpoint; empty: the shipped model `model` names'),
+        DeclareLaunchArgument('model', default_value='default',
+                              description='the shipped model without weights: default (accurate) or fast'),
         DeclareLaunchArgument('seed', default_value='7'),
         DeclareLaunchArgument('target_speed', default_value='1.0'),
         DeclareLaunchArgument('sequence', default_value='',
@@ -46,7 +48,8 @@ def generate_launch_description() -> LaunchDescription:
                           'rate_hz': _typed('rate_hz', float)}],
              remappings=[('cmd', '/ptz_controller_node/cmd')]),
         Node(package='siamtpn_ros', executable='tracker_node', name='tracker_node', output='screen',
-             parameters=[os.path.join(config, 'tracker.yaml'), {'weights': LaunchConfiguration('weights')}],
+             parameters=[os.path.join(config, 'tracker.yaml'),
+                         {'weights': LaunchConfiguration('weights'), 'model': LaunchConfiguration('model')}],
              remappings=[('image', '/camera/image_raw'), ('camera_info', '/camera/camera_info')]),
         Node(package='siamtpn_ros', executable='ptz_controller_node', name='ptz_controller_node',
              output='screen', parameters=[os.path.join(config, 'ptz.yaml')],

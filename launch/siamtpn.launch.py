@@ -1,6 +1,6 @@
 """Start tracker_node and ptz_controller_node with the installed parameter files; a head bridge on request.
 
-    ros2 launch siamtpn_ros siamtpn.launch.py image:=/camera/image_raw [bridge:=mavlink connection:=...]
+    ros2 launch siamtpn_ros siamtpn.launch.py image:=/camera/image_raw [model:=fast] [bridge:=mavlink ...]
     ONVIF_PASSWORD=... ros2 launch siamtpn_ros siamtpn.launch.py bridge:=onvif camera_host:=H camera_user:=U
     ros2 launch siamtpn_ros siamtpn.launch.py image:=/camera/image_raw [console:=true]
 (`bridge`: none, mavlink or onvif; see docs/real_heads.md. `console:=true` adds
@@ -24,11 +24,14 @@ def generate_launch_description() -> LaunchDescription:
     image = LaunchConfiguration('image')
     return LaunchDescription([
         DeclareLaunchArgument('weights', default_value='',
-                              description='SiamTPN checkpoint path; empty: the shipped default model'),
+                              description='SiamTPN checkpoint path; empty: the shipped model `model` names'),
+        DeclareLaunchArgument('model', default_value='default',
+                              description='the shipped model without weights: default (accurate) or fast'),
         DeclareLaunchArgument('image', default_value='/camera/image_raw', description='camera image topic'),
         DeclareLaunchArgument('camera_info', default_value='/camera/camera_info'),
         Node(package='siamtpn_ros', executable='tracker_node', name='tracker_node', output='screen',
-             parameters=[os.path.join(config, 'tracker.yaml'), {'weights': weights}],
+             parameters=[os.path.join(config, 'tracker.yaml'),
+                         {'weights': weights, 'model': LaunchConfiguration('model')}],
              remappings=[('image', image), ('camera_info', LaunchConfiguration('camera_info'))]),
         Node(package='siamtpn_ros', executable='ptz_controller_node', name='ptz_controller_node',
              output='screen', parameters=[os.path.join(config, 'ptz.yaml')],

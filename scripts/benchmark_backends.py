@@ -9,8 +9,9 @@ it exported or quantized, else all came from the cache). NanoTrack v2 (OpenCV's 
 interleaved with them on the same frames, tracking on its own (OPE): its FPS is comparable, its boxes
 are not.
 
-Each model runs at its size: by default the shipped model at its own and, where ../shared has it, the
-official-format checkpoint (the paper's network size, random weights: speed only) at 320 px.
+Each model runs at its size: by default the shipped models (default and fast) at their own and, where
+../shared has it, the official-format checkpoint (the paper's network size, random weights: speed only)
+at 320 px.
 
     taskset -c 0 .venv/bin/python scripts/benchmark_backends.py [--models LABEL=CKPT:SIZE ...] [--threads 1 2]
         [--configs torch:fp32 openvino:fp32 avx2:fp32 ...]
@@ -29,7 +30,7 @@ import torch
 
 from siamtpn_core import Tracker
 from siamtpn_core.backends.auto import cpu_kind
-from siamtpn_core.checkpoint import DEFAULT_MODEL
+from siamtpn_core.checkpoint import DEFAULT_MODEL, FAST_MODEL
 from siamtpn_core.evaluation.metrics import iou
 from siamtpn_core.evaluation.trackers import OpenCvSequenceTracker, TrackerUnavailable
 from siamtpn_core.kernels.build import cpu_flags
@@ -202,7 +203,7 @@ def main() -> int:
     """Run every configuration and print the table."""
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    defaults = [f'default={DEFAULT_MODEL}:0']
+    defaults = [f'default={DEFAULT_MODEL}:0'] + ([f'fast={FAST_MODEL}:0'] if FAST_MODEL.is_file() else [])
     defaults += [f'official={OFFICIAL}:320'] if OFFICIAL.is_file() else []
     parser.add_argument('--models', nargs='+', default=defaults, metavar='LABEL=CKPT:SIZE')
     parser.add_argument('--threads', type=int, nargs='+', default=[1])

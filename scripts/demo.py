@@ -4,7 +4,7 @@ The PTZ simulator is the camera, tracker_node runs the shipped default model, pt
 the simulated head; the operator sets the target through the parameter service. Everything is recorded
 to a bag, and the run leaves an annotated video, a plot and a summary.
 
-    scripts/demo.sh [--duration 30] [--output output/demo] [--weights CKPT] [--pick-timeout 60]
+    scripts/demo.sh [--duration 30] [--output output/demo] [--weights CKPT | --model fast] [--pick-timeout 60]
     scripts/demo.sh --bag PATH [--box X Y W H]      # replay your own bag through the nodes instead
     scripts/demo.sh --sequence DIR_OR_BAG [--fps 10]  # the digital PTZ over a real recording instead
     scripts/demo.sh --console [--duration 300]       # with the operator console: pick targets in a browser
@@ -30,7 +30,7 @@ from std_msgs.msg import String
 from tqdm import tqdm
 from vision_msgs.msg import Detection2D
 
-from siamtpn_core.checkpoint import DEFAULT_MODEL
+from siamtpn_core.checkpoint import SHIPPED_MODELS, shipped_model
 from siamtpn_ros.bags.bag_io import BagWriter, detection_box, read_messages
 from siamtpn_ros.common.client_node import ClientNode, stop_on_ctrl_c
 from siamtpn_ros.common.launching import isolated_ros_environment, start_node, stop_node
@@ -231,7 +231,9 @@ def main() -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--duration', type=float, default=30.0, help='seconds of simulated time')
     parser.add_argument('--output', default='output/demo')
-    parser.add_argument('--weights', default='', help='checkpoint (default: the shipped default model)')
+    parser.add_argument('--weights', default='', help='checkpoint (default: the shipped model --model names)')
+    parser.add_argument('--model', default='default', choices=sorted(SHIPPED_MODELS),
+                        help='the shipped model without --weights: default (the accurate one) or fast')
     parser.add_argument('--seed', type=int, default=7)
     parser.add_argument('--speed', type=float, default=1.0, help='target speed factor')
     parser.add_argument('--bag', help='replay this bag instead of the simulator')
@@ -254,7 +256,7 @@ def main() -> int:
         except ValueError as exc:
             print(f'demo: {exc}', file=sys.stderr)
             return 2
-    args.weights = args.weights or str(DEFAULT_MODEL)
+    args.weights = args.weights or str(shipped_model(args.model))
     if not os.path.isfile(args.weights):
         print(f'demo: no model at {args.weights}', file=sys.stderr)
         return 2

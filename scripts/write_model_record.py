@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Write the shipped model's training record (siamtpn_default.json) from a run and its evaluations.
+"""Write a shipped model's training record (siamtpn_default.json, siamtpn_fast.json) from its run.
 
 .venv/bin/python scripts/write_model_record.py --run RUN --data ~/siamtpn_data --command "..." \
     --validation RUN/validation.json --chosen 9:ema --compare OUT/summary.json [OUT2/summary.json] \
@@ -59,6 +59,17 @@ def clips_summary(clips: str) -> Dict[str, object]:
                 c['repo'] for c in kept for _ in c['tracks']).items()))}
 
 
+def architecture(config: Dict[str, object]) -> str:
+    """Describe in words the network a recorded configuration builds."""
+    widths = {(24, 48, 96, 192): '0.5x', (24, 116, 232, 464): '1.0x'}
+    backbone = widths.get(tuple(config['stage_channels']), str(config['stage_channels']))
+    return (f"SiamTPN (WACV 2022): ShuffleNetV2 {backbone} backbone (P3/P4/P5), TReFPN neck "
+            f"C={config['width']}, {config['heads']} heads, {config['neck_blocks']} fusion block(s), "
+            f"depthwise correlation, conv heads of {config['head_channels']} channels; template "
+            f"{config['template_size']} px (factor {config.get('template_factor', 1.5)}), search "
+            f"{config['search_size']} px (factor {config.get('search_factor', 5.0)})")
+
+
 def means_only(scored: Dict[str, dict]) -> Dict[str, dict]:
     """{mode: {part: {auc, precision_20}}} without the per-sequence rows (and the scoring's settings)."""
     return {mode: parts if mode == 'settings' else
@@ -94,10 +105,8 @@ def main(argv: Sequence[str] = None) -> int:
     if args.clips:
         trained_on['pseudo_labelled_clips'] = clips_summary(args.clips)
     record = {
-        'model': 'siamtpn_default.pt',
-        'architecture': "SiamTPN (WACV 2022), the project's 'demo' preset: ShuffleNetV2 0.5x backbone "
-                        '(P3/P4/P5), TReFPN neck C=96, 4 heads, 1 fusion block, depthwise correlation, conv '
-                        'heads; template 80 px (factor 1.5), search 256 px (factor 5.0)',
+        'model': os.path.splitext(os.path.basename(args.output))[0] + '.pt',
+        'architecture': architecture(summary['model']),
         'config': summary['model'],
         'command': args.command,
         'trained_on': trained_on,

@@ -16,9 +16,20 @@ import torch
 from .errors import CheckpointError
 
 PROJECT_FORMAT = 'siamtpn_ros/1'
-# The model trained here and shipped with the package, loaded when no weights are given
-# (data/siamtpn_default.json records its training run and data).
-DEFAULT_MODEL = pathlib.Path(__file__).resolve().parent / 'data' / 'siamtpn_default.pt'
+_DATA = pathlib.Path(__file__).resolve().parent / 'data'
+# The models trained here and shipped with the package, by name; `default` (the accurate one) is loaded
+# when no weights are given. data/<file>.json records each one's training run, data and validation.
+SHIPPED_MODELS = {'default': _DATA / 'siamtpn_default.pt', 'fast': _DATA / 'siamtpn_fast.pt'}
+DEFAULT_MODEL = SHIPPED_MODELS['default']
+FAST_MODEL = SHIPPED_MODELS['fast']
+
+
+def shipped_model(name: str) -> pathlib.Path:
+    """Return the path of the shipped model `name` names: 'default' (the accurate one) or 'fast'."""
+    if name not in SHIPPED_MODELS:
+        raise CheckpointError(f"no shipped model {name!r}: the models are {', '.join(SHIPPED_MODELS)}")
+    return SHIPPED_MODELS[name]
+
 
 _ALLOWED_GLOBALS = {
     ('collections', 'OrderedDict'): collections.OrderedDict,

@@ -222,8 +222,9 @@ def load_parts(path: str, backend: str, threads: Optional[int], precision: str,
     if threads is not None:
         torch.set_num_threads(int(threads))
     model = load_model(path)
-    sizes = {'search_size': model.config.search_size, 'template_size': model.config.template_size}
-    config = replace(TrackerConfig(), **{**sizes, **settings})
+    crops = {name: getattr(model.config, name)
+             for name in ('search_size', 'template_size', 'search_factor', 'template_factor')}
+    config = replace(TrackerConfig(), **{**crops, **settings})
     engine = create_backend(backend, model, precision, config.template_size, config.search_size,
                             int(threads or torch.get_num_threads()))
     return engine, config, model.config

@@ -183,6 +183,23 @@ def test_other_search_sizes_follow_the_feature_map(project_checkpoint) -> None:
     assert 0.0 <= result.score <= 1.0 and all(np.isfinite(result.box_xywh))
 
 
+def test_a_checkpoint_gives_the_tracker_the_crops_it_was_trained_with(tmp_path) -> None:
+    """The fast model's smaller search crop keeps the default's pixels per target side (context 3.75)."""
+    from dataclasses import asdict, replace
+    from siamtpn_core.checkpoint import save_checkpoint
+    from siamtpn_core.models.config import PRESETS
+    from siamtpn_core.models.siamtpn import SiamTPN
+    config = replace(PRESETS['demo'], search_size=192, search_factor=3.75)
+    path = str(tmp_path / 'fast.pt')
+    save_checkpoint(path, SiamTPN(config).state_dict(), asdict(config))
+    tracker = Tracker.from_checkpoint(path)
+    assert (tracker.config.search_size, tracker.config.search_factor) == (192, 3.75)
+    assert (tracker.config.template_size, tracker.config.template_factor) == (80, 1.5)
+    assert Tracker.from_checkpoint(path, search_factor=4.0).config.search_factor == 4.0   # told otherwise
+    tracker.init(IMAGE, BOX)
+    assert np.isfinite(tracker.track(IMAGE).box_xywh).all()
+
+
 def test_lost_after_weak_frames_and_recovery(project_checkpoint) -> None:
     tracker = Tracker.from_checkpoint(str(project_checkpoint), score_threshold=1.01, lost_after_frames=2)
     tracker.init(IMAGE, BOX)

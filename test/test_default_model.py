@@ -1,13 +1,16 @@
-"""The default model and how it is made: pretrained backbones, the training crop, fine-tuning.
+"""The shipped models and how they are made: pretrained backbones, the training crop, fine-tuning.
 
 tracker_node on it, without weights: test_tracker_node_streams.py.
 """
+import json
+
 import numpy as np
 import pytest
 import torch
 
 from conftest import SHARED, require
-from siamtpn_core.checkpoint import DEFAULT_MODEL, load_state_dict
+from siamtpn_core import Tracker
+from siamtpn_core.checkpoint import load_state_dict, SHIPPED_MODELS
 from siamtpn_core.errors import CheckpointError
 from siamtpn_core.models.config import PRESETS
 from siamtpn_core.models.pretrained import load_backbone_weights
@@ -127,8 +130,19 @@ def test_short_finetune_from_the_pretrained_backbone_lowers_the_loss(tmp_path) -
         'the backbone moved in an epoch it was frozen for'
 
 
-def test_default_model_is_shipped_small_and_loads() -> None:
-    assert DEFAULT_MODEL.is_file(), f'{DEFAULT_MODEL} is missing'
-    assert DEFAULT_MODEL.stat().st_size <= 20 * 2 ** 20
-    state, config = load_state_dict(str(DEFAULT_MODEL))
+@pytest.mark.parametrize('name', sorted(SHIPPED_MODELS))
+def test_the_shipped_models_are_small_load_and_carry_their_records(name) -> None:
+    path = SHIPPED_MODELS[name]
+    assert path.is_file(), f'{path} is missing'
+    assert path.stat().st_size <= 20 * 2 ** 20
+    state, config = load_state_dict(str(path))
     assert config and state
+    record = json.loads(path.with_suffix('.json').read_text())
+    assert record['model'] == path.name and record['config'] == json.loads(json.dumps(config))
+
+
+def test_the_fast_model_searches_a_smaller_crop_at_the_default_models_pixels_per_target_side() -> None:
+    default, fast = (Tracker.from_checkpoint(str(SHIPPED_MODELS[n])).config for n in ('default', 'fast'))
+    assert fast.search_size < default.search_size
+    assert fast.search_size / fast.search_factor == pytest.approx(default.search_size / default.search_factor)
+    assert (fast.template_size, fast.template_factor) == (default.template_size, default.template_factor)

@@ -16,7 +16,7 @@ from conftest import require, SEQUENCES
 from launch_helpers import LaunchedNode, LaunchedTracker
 from ros_harness import moving_square_sequence
 from siamtpn_core import Tracker
-from siamtpn_core.checkpoint import DEFAULT_MODEL
+from siamtpn_core.checkpoint import SHIPPED_MODELS
 from siamtpn_core.evaluation.metrics import iou
 from siamtpn_core.sequences import groundtruth_array, list_frames, read_groundtruth, read_rgb
 from siamtpn_ros.common.messages import timing_values
@@ -53,14 +53,16 @@ def test_real_sequence_boxes_equal_core(reference_tracker, reference_checkpoint)
 
 
 @launch_pytest.fixture
-def default_model_tracker(ros_env: dict) -> launch_helpers.LaunchFixture:
+def default_model_tracker(ros_env: dict, model: str) -> launch_helpers.LaunchFixture:
     require(REAL_SEQUENCE, 'real evaluation sequence')
-    node = launch_helpers.tracker(None, backend='auto', precision='auto', score_threshold=0.3)  # defaults
+    node = launch_helpers.tracker(None, backend='auto', precision='auto', score_threshold=0.3,  # defaults
+                                  model=model)
     return launch_helpers.isolated(ros_env, node)
 
 
 @pytest.mark.launch(fixture=default_model_tracker)
-def test_tracker_node_without_weights_tracks_a_real_sequence(default_model_tracker) -> None:
+@pytest.mark.parametrize('model', sorted(SHIPPED_MODELS))
+def test_tracker_node_without_weights_tracks_a_real_sequence(default_model_tracker, model) -> None:
     sequence = REAL_SEQUENCE
     frames = [read_rgb(p) for p in list_frames(sequence)[:21]]
     truth = groundtruth_array(sequence / 'groundtruth.txt')[:21]
@@ -80,8 +82,8 @@ def test_tracker_node_without_weights_tracks_a_real_sequence(default_model_track
         node.close()
     yield
     output = default_model_tracker[1].assert_stopped_on_sigint()
-    # the node names the installed copy of the default model
-    assert 'loading the default model' in output and DEFAULT_MODEL.name in output
+    # the node names the installed copy of the model `model` names
+    assert f'loading the {model} model' in output and SHIPPED_MODELS[model].name in output
     chosen = timing_values(timings[-1])
     assert f"running {chosen['backend']} {chosen['precision']}" in output
     corners = np.array([(cx - w / 2, cy - h / 2, w, h) for cx, cy, w, h in boxes])
@@ -159,17 +161,20 @@ def test_fast_stream_keeps_up_with_newest_frame(best_effort_tracker):
 
 
 @launch_pytest.fixture
-def missing_weights(ros_env: dict) -> launch_helpers.LaunchFixture:
-    return launch_helpers.isolated(ros_env, LaunchedNode('tracker_node', {'weights': '/no/such/file.pth'}))
+def refused_start(ros_env: dict, parameters: dict) -> launch_helpers.LaunchFixture:
+    return launch_helpers.isolated(ros_env, LaunchedNode('tracker_node', parameters))
 
 
-@pytest.mark.launch(fixture=missing_weights)
-def test_missing_weights_exit_non_zero_with_clear_error(missing_weights):
-    assert missing_weights[1].wait_for_exit(60) is not None, 'tracker_node still running after 60 s'
+@pytest.mark.launch(fixture=refused_start)
+@pytest.mark.parametrize('parameters, messages', [
+    ({'weights': '/no/such/file.pth'}, ('checkpoint file not found', "parameter 'weights'")),
+    ({'model': 'accurate'}, ("model='accurate' refused: must be one of default, fast",))])
+def test_missing_weights_or_an_unknown_model_exit_non_zero_with_clear_error(
+        refused_start, parameters, messages):
+    assert refused_start[1].wait_for_exit(60) is not None, 'tracker_node still running after 60 s'
     yield
-    output = missing_weights[1].output()
-    assert missing_weights[1].return_code != 0
-    assert 'checkpoint file not found' in output and "parameter 'weights'" in output
+    assert refused_start[1].return_code != 0
+    assert all(message in refused_start[1].output() for message in messages), refused_start[1].output()
 
 
 @launch_pytest.fixture

@@ -60,6 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--output', required=True, help='run folder: checkpoints, train_log.csv, loss.png')
     p.add_argument('--model', choices=sorted(PRESETS), default='official', help='network configuration')
     p.add_argument('--search-size', type=int, help="override the configuration's search crop size")
+    p.add_argument('--search-factor', type=float,
+                   help="override the search crop's context (side / sqrt(box area); the preset's: 5.0)")
     p.add_argument('--template-size', type=int, help='override the template crop size')
     p.add_argument('--width', type=int, help='override the neck width C (a multiple of --heads)')
     p.add_argument('--heads', type=int, help='override the attention heads')
@@ -105,7 +107,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of the `train` executable."""
     args = build_parser().parse_args(argv)
-    names = ('search_size', 'template_size', 'width', 'heads', 'neck_blocks', 'head_channels')
+    names = ('search_size', 'search_factor', 'template_size', 'width', 'heads', 'neck_blocks',
+             'head_channels')
     overrides = {name: getattr(args, name) for name in names if getattr(args, name)}
     if args.stage_channels:
         overrides['stage_channels'] = tuple(args.stage_channels)
@@ -127,8 +130,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if not 0 <= args.backbone_trained_stages <= 3:
         print('train: --backbone-trained-stages must be 0 to 3', file=sys.stderr)
         return 2
-    pair_settings = PairSettings(template_size=model.template_size, search_size=model.search_size,
-                                 blur_probability=args.blur_probability)
+    pair_settings = PairSettings.for_model(model, blur_probability=args.blur_probability)
     try:
         sources, ratios = parse_data(args.data or ['procedural:1'], args.seed, args.negative_probability)
     except (DatasetEntryError, ValueError) as exc:

@@ -18,6 +18,9 @@ class SiamTPNConfig:
     head_channels: int = 96
     template_size: int = 80
     search_size: int = 320
+    # The context the network was trained to see: crop side / sqrt(box area), template and search.
+    template_factor: float = 1.5
+    search_factor: float = 5.0
     stride: int = 16
     unused_blocks: Tuple[str, ...] = field(default=('block_l4_2', 'block_l4_3'))
 

@@ -9,6 +9,7 @@ import torch
 
 from ..backends.base import IMAGENET_MEAN, IMAGENET_STD
 from ..preprocessing import crop_square, sample_target
+from ..models.config import SiamTPNConfig
 from .datasets import FramePair
 from .teacher import NanoTrackTeacher
 
@@ -33,6 +34,18 @@ class PairSettings:
     still_template_center_jitter: float = 0.15
     still_template_scale_jitter: float = 0.08
     still_color_jitter: float = 0.15
+
+    @classmethod
+    def for_model(cls, model: SiamTPNConfig, **changes: float) -> 'PairSettings':
+        """Return the crops `model` takes, the centre jitter scaled with its search context (official: 5.0).
+
+        A search crop of less context keeps the jittered target inside it as often as the official one.
+        """
+        official = cls()
+        return cls(template_factor=model.template_factor, template_size=model.template_size,
+                   search_factor=model.search_factor, search_size=model.search_size,
+                   center_jitter=official.center_jitter * model.search_factor / official.search_factor,
+                   **changes)
 
 
 def jitter_box(box: np.ndarray, rng: np.random.Generator, center_jitter: float,

@@ -134,8 +134,7 @@ class Trainer:
         self.optimizer = torch.optim.AdamW(self._parameter_groups(), lr=settings.lr,
                                            weight_decay=settings.weight_decay)
         self.scheduler = torch.optim.lr_scheduler.StepLR(self.optimizer, settings.lr_drop_epoch, gamma=0.1)
-        pair_settings = pair_settings or PairSettings(template_size=model_config.template_size,
-                                                      search_size=model_config.search_size)
+        pair_settings = pair_settings or PairSettings.for_model(model_config)
         self.pair_settings = pair_settings
         teacher = NanoTrackTeacher(settings.teacher_dir) if settings.teacher_dir else None
         grid = model_config.feature_size(pair_settings.search_size)

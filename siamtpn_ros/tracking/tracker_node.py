@@ -21,7 +21,7 @@ from vision_msgs.msg import Detection2D
 
 from siamtpn_core import Tracker, TrackState
 from siamtpn_core.backends.auto import cpu_kind
-from siamtpn_core.checkpoint import DEFAULT_MODEL
+from siamtpn_core.checkpoint import SHIPPED_MODELS, shipped_model
 from siamtpn_core.errors import SiamTPNError
 from siamtpn_core.robust import RobustConfig, RobustTracker
 
@@ -129,8 +129,9 @@ class TrackerNode(Node):
             if reason:
                 raise SiamTPNError(f'parameter {reason}')
         if not weights:
-            weights = str(DEFAULT_MODEL)
-            self.get_logger().info(f"parameter 'weights' is empty: loading the default model {weights}")
+            weights = str(shipped_model(self._param('model')))
+            self.get_logger().info(f"parameter 'weights' is empty: loading the {self._param('model')} model "
+                                   f'{weights}')
         else:
             self.get_logger().info(f'loading weights {weights}')
         reason = params.check_backend(self._param('backend'), self._param('precision'))
@@ -139,7 +140,7 @@ class TrackerNode(Node):
         settings = {k: self._param(k) for k in ('search_size', 'template_size', 'search_factor',
                                                 'template_factor', 'hanning_factor', 'score_threshold',
                                                 'lost_after_frames', 'crop')}
-        settings = {k: v for k, v in settings.items() if not (k.endswith('_size') and v == 0)}
+        settings = {k: v for k, v in settings.items() if not (k in params.CHECKPOINT_CROPS and v == 0)}
         if self._param('tracker_mode') == 'robust':
             own_slack = self._param('robust_own_slack')
             settings['robust'] = RobustConfig(motion=self._param('robust_motion'),
@@ -455,9 +456,10 @@ def main(args: Optional[List[str]] = None) -> int:
     """Entry point of `ros2 run siamtpn_ros tracker_node`."""
     argv = sys.argv if args is None else args
     if '--help' in argv or '-h' in argv:
-        print('usage: tracker_node [--ros-args [-p weights:=/path/ckpt.pth.tar] '
+        models = ', '.join(f'{name} ({path})' for name, path in SHIPPED_MODELS.items())
+        print('usage: tracker_node [--ros-args [-p weights:=/path/ckpt.pth.tar | -p model:=fast] '
               '-r image:=/camera/image_raw]\n'
-              f'weights default to the shipped model {DEFAULT_MODEL}\n'
+              f'without weights, the shipped model `model` names: {models}\n'
               f"parameters: {', '.join(params.DEFAULTS)}, target_box")
         return 0
     # The network releases the GIL inside each op and takes it back between ops; with the default

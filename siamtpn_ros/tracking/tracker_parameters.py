@@ -4,6 +4,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.parameter import Parameter
+from siamtpn_core.checkpoint import SHIPPED_MODELS
 from siamtpn_core.robust import RobustConfig
 
 ROBUST = RobustConfig()
@@ -11,7 +12,9 @@ ROBUST = RobustConfig()
 # name -> (default, description)
 DEFAULTS: Dict[str, Tuple[Any, str]] = {
     'weights': ('', 'checkpoint: official .pth.tar, bare state_dict or siamtpn_ros format; '
-                    'empty: the shipped default model'),
+                    'empty: the shipped model `model` names'),
+    'model': ('default', 'the shipped model loaded when weights is empty: default (the accurate one) or '
+                         'fast'),
     'backend': ('auto', 'inference backend: auto (the fastest that runs here), torch, onnxruntime, openvino, '
                         'amx or avx2'),
     'precision': ('auto', "inference precision: auto (the backend's fastest on this kind of CPU), fp32, "
@@ -19,8 +22,9 @@ DEFAULTS: Dict[str, Tuple[Any, str]] = {
     'threads': (1, 'CPU threads for inference'),
     'search_size': (0, "search crop side in pixels; 0: the checkpoint's own (320 for official models)"),
     'template_size': (0, "template crop side in pixels; 0: the checkpoint's own (80)"),
-    'search_factor': (5.0, 'search crop side / sqrt(box area)'),
-    'template_factor': (1.5, 'template crop side / sqrt(box area)'),
+    'search_factor': (0.0, "search crop side / sqrt(box area); 0: the checkpoint's own (5.0 for official "
+                           'models)'),
+    'template_factor': (0.0, "template crop side / sqrt(box area); 0: the checkpoint's own (1.5)"),
     'hanning_factor': (0.01, 'official mode: weight of the cosine window on the score map (robust mode: '
                              'robust_window_influence)'),
     'score_threshold': (0.3, 'confidence below which a frame is weak (no detection published)'),
@@ -54,8 +58,10 @@ DEFAULTS: Dict[str, Tuple[Any, str]] = {
     'publish_debug_image': (False, 'publish ~/debug_image with the box drawn'),
     'class_id': ('target', 'class_id of the published hypothesis'),
 }
+# 0 takes the checkpoint's own value (its record's crops, else the official tracker's).
+CHECKPOINT_CROPS = ('search_size', 'template_size', 'search_factor', 'template_factor')
 # Changing these needs a new network or subscription: refused at run time.
-RESTART_ONLY = ('weights', 'backend', 'precision', 'threads', 'search_size', 'template_size', 'crop',
+RESTART_ONLY = ('weights', 'model', 'backend', 'precision', 'threads', 'search_size', 'template_size', 'crop',
                 'search_factor', 'template_factor', 'hanning_factor', 'compressed', 'image_reliability',
                 'tracker_mode', 'robust_motion', 'robust_distractors', 'robust_redetect', 'ego_motion',
                 'robust_window_influence', 'robust_size_penalty', 'robust_own_slack', 'robust_target_model',
@@ -65,8 +71,8 @@ _CHECKS: Dict[str, Tuple[Callable[[Any], bool], str]] = {
     'threads': (lambda v: v >= 1, 'must be >= 1'),
     'search_size': (lambda v: v == 0 or (v >= 64 and v % 16 == 0), 'must be 0 or a multiple of 16, >= 64'),
     'template_size': (lambda v: v == 0 or (v >= 32 and v % 16 == 0), 'must be 0 or a multiple of 16, >= 32'),
-    'search_factor': (lambda v: v > 0, 'must be > 0'),
-    'template_factor': (lambda v: v > 0, 'must be > 0'),
+    'search_factor': (lambda v: v >= 0, "must be > 0 (0: the checkpoint's own)"),
+    'template_factor': (lambda v: v >= 0, "must be > 0 (0: the checkpoint's own)"),
     'hanning_factor': (lambda v: 0 <= v <= 1, 'must be in [0, 1]'),
     'robust_window_influence': (lambda v: 0 <= v <= 1, 'must be in [0, 1]'),
     'robust_size_penalty': (lambda v: 0 <= v <= 10, 'must be in [0, 10]'),
@@ -78,6 +84,7 @@ _CHECKS: Dict[str, Tuple[Callable[[Any], bool], str]] = {
     'resolution_change_frames': (lambda v: v >= 1, 'must be >= 1'),
     'image_reliability': (lambda v: v in ('best_effort', 'reliable'), "must be 'best_effort' or 'reliable'"),
     'crop': (lambda v: v in ('official', 'warp'), "must be 'official' or 'warp'"),
+    'model': (lambda v: v in SHIPPED_MODELS, f"must be one of {', '.join(SHIPPED_MODELS)}"),
     'tracker_mode': (lambda v: v in ('official', 'robust'), "must be 'official' or 'robust'"),
 }
 
