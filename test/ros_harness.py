@@ -35,6 +35,15 @@ def start_node(name: str, env: dict, parameters: Dict[str, object], remaps: Opti
     return process
 
 
+def detection_at(u: float, v: float, node) -> Detection2D:
+    """Return a detection of a 100 px box centred at (u, v), stamped now on `node`'s clock."""
+    msg = Detection2D()
+    msg.header.stamp = node.get_clock().now().to_msg()
+    msg.bbox.center.position.x, msg.bbox.center.position.y = float(u), float(v)
+    msg.bbox.size_x, msg.bbox.size_y = 100.0, 100.0
+    return msg
+
+
 def run_tool(name: str, *args, env: Optional[dict] = None) -> subprocess.CompletedProcess:
     """Run one of the package's installed command-line tools to its end, as a user runs it; capture output."""
     return subprocess.run([str(EXECUTABLES / name), *map(str, args)], capture_output=True, text=True,

@@ -17,7 +17,7 @@ from vision_msgs.msg import Detection2D
 
 import launch_helpers  # first: it skips the module where launch_pytest is not installed
 import launch_pytest
-from ros_harness import Client
+from ros_harness import Client, detection_at
 from siamtpn_ros.common.messages import seconds_of
 from siamtpn_ros.ptz.ptz_controller_node import CAMERA_INFO_WAIT_S
 
@@ -62,11 +62,7 @@ class Camera:
         while time.monotonic() < deadline:
             if with_info:
                 self.info.publish(camera_info_640x360())
-            msg = Detection2D()
-            msg.header.stamp = self.client.node.get_clock().now().to_msg()
-            msg.bbox.center.position.x, msg.bbox.center.position.y = float(u), float(v)
-            msg.bbox.size_x = msg.bbox.size_y = 100.0
-            self.detections.publish(msg)
+            self.detections.publish(detection_at(u, v, self.client.node))
             self.client.spin_for(0.05)
 
     def moving(self) -> List[JointState]:

@@ -11,15 +11,7 @@ from vision_msgs.msg import Detection2D
 
 import launch_helpers  # first: it skips the module where launch_pytest is not installed
 import launch_pytest
-from ros_harness import Client
-
-
-def detection_at(u: float, v: float, node) -> Detection2D:
-    msg = Detection2D()
-    msg.header.stamp = node.get_clock().now().to_msg()
-    msg.bbox.center.position.x, msg.bbox.center.position.y = float(u), float(v)
-    msg.bbox.size_x, msg.bbox.size_y = 100.0, 100.0
-    return msg
+from ros_harness import Client, detection_at
 
 
 @launch_pytest.fixture(scope='module')
