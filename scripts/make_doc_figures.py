@@ -8,7 +8,8 @@ checked against it by test/test_docs.py) and the shipped model's record
 (`siamtpn_core/data/siamtpn_default.json`: losses per epoch and each checkpoint's validation), and writes:
 
 - closed_loop.png: the nodes of the closed loop and the topics between them (a diagram, no data);
-- accuracy_vs_fps.png: mean AUC on the six shared sequences against FPS on one core, per CPU;
+- accuracy_vs_fps.png: 4-start mean AUC against FPS on one core, every tracker from one compare_trackers
+  run (`--accuracy-from SIX_SUMMARY HELD_OUT_SUMMARY` writes those figures into data.json first);
 - per_sequence_auc.png: AUC per sequence, the shipped model beside the previous one and NanoTrack v2;
 - training_curves.png: loss per epoch of both training runs and the validation AUC of their checkpoints;
 - experiments.png: held-out against six-shared AUC of the runs that did not ship;
@@ -76,28 +77,41 @@ def closed_loop(data: dict, record: dict, out: pathlib.Path) -> pathlib.Path:
 
 
 def accuracy_vs_fps(data: dict, record: dict, out: pathlib.Path) -> pathlib.Path:
-    """Mean AUC on the six shared sequences against FPS on one core, one marker per CPU."""
-    points = data['accuracy_vs_fps']['points']
-    colours = {'SiamTPN, shipped model (robust)': '#2b5797', 'NanoTrack v2': '#d24726', 'CSRT': '#5c8a2d'}
-    markers = {'Intel Xeon (AMX)': 'o', 'AMD EPYC (AVX2)': 's'}
-    figure, axes = plt.subplots(figsize=(7, 4.2))
-    seen = set()
-    for point in points:
-        tracker, cpu = point['tracker'], point['cpu']
-        label = f'{tracker}, {cpu}'
-        axes.scatter(point['fps'], point['auc'], s=70, color=colours.get(tracker, '#555555'),
-                     marker=markers.get(cpu, '^'), label=label if label not in seen else None, zorder=3)
-        seen.add(label)
-        axes.annotate(f"{point['auc']:.3f} @ {point['fps']:g} FPS", (point['fps'], point['auc']),
-                      textcoords='offset points', xytext=(7, -10), fontsize=7.5)
-    axes.set_xlabel('frames per second, one core (CSRT: compare_trackers, one thread)')
-    axes.set_ylabel('mean AUC, six shared sequences')
-    axes.set_xlim(0, 260)
-    axes.set_ylim(0.45, 0.8)
-    axes.grid(alpha=0.3)
-    axes.legend(fontsize=7.5, loc='lower right')
-    axes.set_title('Accuracy against speed (OPE from the true first box, one thread)', fontsize=10)
+    """4-start mean AUC against FPS on one core, six shared and held-out sequences, all from one run."""
+    section = data['accuracy_vs_fps']
+    colours = ['#2b5797', '#00a3a3', '#d24726', '#5c8a2d', '#7a3e9d']
+    figure, panels = plt.subplots(1, 2, figsize=(9, 3.8), sharey=True)
+    for axes, (part, title) in zip(panels, (('six', 'six shared sequences'),
+                                            ('held_out', f"{section['held_out_count']} held-out tracks"))):
+        for colour, point in zip(colours, section['points']):
+            axes.scatter(point['fps'], point[part], s=70, color=colour, label=point['tracker'], zorder=3)
+            axes.annotate(f"{point[part]:.3f}", (point['fps'], point[part]), textcoords='offset points',
+                          xytext=(6, -11), fontsize=7.5)
+        axes.axvline(60, color='#999999', linestyle='--', linewidth=1)
+        axes.text(61, 0.05, "the default's 60 FPS bound", fontsize=7, color='#666666', rotation=90)
+        axes.set_title(title, fontsize=9)
+        axes.set_xlabel(f"frames per second, one core, {section['cpu']}")
+        axes.set_xlim(0, max(p['fps'] for p in section['points']) * 1.15)
+        axes.set_ylim(0, 0.85)
+        axes.grid(alpha=0.3)
+    panels[0].set_ylabel('success AUC, mean over 4 starts')
+    panels[1].legend(fontsize=7.5, loc='lower right')
+    figure.suptitle(f"Accuracy against speed ({section['measured']})", fontsize=9)
     return _save(figure, out, 'accuracy_vs_fps')
+
+
+def accuracy_points(six: dict, held_out: dict, names: Dict[str, str]) -> List[dict]:
+    """Points for accuracy_vs_fps from two compare_trackers summaries (six shared, held out).
+
+    FPS is the tracker's mean over both runs' frames as compare_trackers measured it (one thread).
+    """
+    points = []
+    for tracker, label in names.items():
+        rows = [next(r for r in summary['overall'] if r['tracker'] == tracker) for summary in (six, held_out)]
+        points.append({'tracker': label, 'six': round(rows[0]['auc_starts'], 3),
+                       'held_out': round(rows[1]['auc_starts'], 3),
+                       'fps': round((rows[0]['fps'] + rows[1]['fps']) / 2)})
+    return points
 
 
 def per_sequence_auc(data: dict, record: dict, out: pathlib.Path) -> pathlib.Path:
@@ -214,10 +228,19 @@ def speed(data: dict, record: dict, out: pathlib.Path) -> pathlib.Path:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--out', default=str(ROOT / 'docs' / 'figures'), help='folder for the PNG files')
+    parser.add_argument('--accuracy-from', nargs=2, metavar=('SIX', 'HELD_OUT'),
+                        help="two compare_trackers summary.json files whose figures replace data.json's "
+                             "accuracy_vs_fps points (labels from --label TRACKER=LABEL)")
+    parser.add_argument('--label', nargs='+', default=[], metavar='TRACKER=LABEL')
     args = parser.parse_args()
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     data = json.loads(DATA.read_text())
+    if args.accuracy_from:
+        six, held_out = (json.loads(pathlib.Path(p).read_text()) for p in args.accuracy_from)
+        names = dict(item.split('=', 1) for item in args.label)
+        data['accuracy_vs_fps']['points'] = accuracy_points(six, held_out, names)
+        DATA.write_text(json.dumps(data, indent=1, ensure_ascii=False) + '\n')
     record = json.loads(RECORD.read_text())
     for name in FIGURES:
         print(globals()[name](data, record, out))

@@ -7,4 +7,5 @@ cd "$ROOT"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 # Message field type checks on (test/conftest.py sets them too; here they also cover pytest's plugins).
 export ROS_PYTHON_CHECK_FIELDS=1
-exec "$ROOT/.venv/bin/python" -m pytest -p no:cacheprovider test "$@"
+# The 15 slowest tests at the end: where the suite's wall time goes.
+exec "$ROOT/.venv/bin/python" -m pytest -p no:cacheprovider --durations=15 test "$@"

@@ -234,8 +234,11 @@ def test_nanotrack_per_sequence_figures_are_the_records() -> None:
 def test_accuracy_against_speed_caption_holds_every_point() -> None:
     (caption,) = _figure_blocks('accuracy_vs_fps')
     caption = ' '.join(caption.split())
-    for point in DATA['accuracy_vs_fps']['points']:
-        assert f"{point['auc']:.3f}" in caption and f"{point['fps']:g} FPS" in caption, point
+    section = DATA['accuracy_vs_fps']
+    assert section['cpu'] in caption and section['measured'] in caption
+    for point in section['points']:
+        assert f"{point['tracker']}: {point['six']:.3f} / {point['held_out']:.3f} at {point['fps']:g} FPS" \
+            in caption, point
 
 
 def test_experiment_tables_are_the_figure_data() -> None:
