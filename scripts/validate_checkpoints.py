@@ -63,6 +63,17 @@ def score(weights: str, parts: Dict[str, List[pathlib.Path]], modes: Sequence[st
     return out
 
 
+def record_result(path: str, key: str, scored: dict) -> None:
+    """Add one checkpoint's scores to the run's validation.json, read afresh.
+
+    Read just before the write, so that validations of other epochs running beside this one keep theirs.
+    """
+    results = json.loads(pathlib.Path(path).read_text()) if os.path.isfile(path) else {}
+    results[key] = scored
+    with open(path, 'w') as handle:
+        json.dump(results, handle, indent=1)
+
+
 def main(argv: Sequence[str] = None) -> int:
     """Entry point."""
     parser = argparse.ArgumentParser(description=__doc__,
@@ -81,7 +92,6 @@ def main(argv: Sequence[str] = None) -> int:
     parts = {pathlib.Path(s).name: sequence_folders(s) for s in args.sequences}
     modes = [m for m in args.modes.split(',') if m]
     results_path = os.path.join(args.run, 'validation.json')
-    results = json.load(open(results_path)) if os.path.isfile(results_path) else {}
     with tempfile.TemporaryDirectory() as scratch:
         for epoch in args.epochs:
             checkpoint = os.path.join(args.run, 'checkpoints', CHECKPOINT_PATTERN.format(epoch=epoch))
@@ -97,13 +107,12 @@ def main(argv: Sequence[str] = None) -> int:
                     continue
                 scored = score(weights, parts, modes, args.backend, args.starts)
                 scored['settings'] = {'backend': args.backend, 'starts': args.starts}
-                results[f'{epoch}:{variant}' + (f':{args.tag}' if args.tag else '')] = scored
+                key = f'{epoch}:{variant}' + (f':{args.tag}' if args.tag else '')
                 line = '  '.join(mode + ' ' + ' '.join(f'{part} {v["auc"]:.3f}'
                                                        for part, v in scored[mode].items())
                                  for mode in modes)
                 print(f'epoch {epoch:3d} {variant:4s}  {line}', flush=True)
-                with open(results_path, 'w') as handle:
-                    json.dump(results, handle, indent=1)
+                record_result(results_path, key, scored)
     return 0
 
 
