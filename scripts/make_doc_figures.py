@@ -103,7 +103,7 @@ def accuracy_vs_fps(data: dict, record: dict, out: pathlib.Path) -> pathlib.Path
 def accuracy_points(six: dict, held_out: dict, names: Dict[str, str]) -> List[dict]:
     """Points for accuracy_vs_fps from two compare_trackers summaries (six shared, held out).
 
-    FPS is the tracker's mean over both runs' frames as compare_trackers measured it (one thread).
+    FPS is the mean of the tracker's two FPS figures as compare_trackers measured them (one thread).
     """
     points = []
     for tracker, label in names.items():
@@ -232,15 +232,17 @@ def main() -> None:
                         help="two compare_trackers summary.json files whose figures replace data.json's "
                              "accuracy_vs_fps points (labels from --label TRACKER=LABEL)")
     parser.add_argument('--label', nargs='+', default=[], metavar='TRACKER=LABEL')
+    parser.add_argument('--data', default=str(DATA), help='the measured figures (read, and written by '
+                                                          '--accuracy-from)')
     args = parser.parse_args()
-    out = pathlib.Path(args.out)
+    out, data_path = pathlib.Path(args.out), pathlib.Path(args.data)
     out.mkdir(parents=True, exist_ok=True)
-    data = json.loads(DATA.read_text())
+    data = json.loads(data_path.read_text())
     if args.accuracy_from:
         six, held_out = (json.loads(pathlib.Path(p).read_text()) for p in args.accuracy_from)
         names = dict(item.split('=', 1) for item in args.label)
         data['accuracy_vs_fps']['points'] = accuracy_points(six, held_out, names)
-        DATA.write_text(json.dumps(data, indent=1, ensure_ascii=False) + '\n')
+        data_path.write_text(json.dumps(data, indent=1, ensure_ascii=False) + '\n')
     record = json.loads(RECORD.read_text())
     for name in FIGURES:
         print(globals()[name](data, record, out))

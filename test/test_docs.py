@@ -241,6 +241,24 @@ def test_accuracy_against_speed_caption_holds_every_point() -> None:
             in caption, point
 
 
+def test_accuracy_points_come_from_the_compare_runs(tmp_path: pathlib.Path) -> None:
+    def summary(rows):
+        return {'overall': [{'tracker': t, 'auc': 0.0, 'auc_starts': a, 'fps': f} for t, a, f in rows]}
+    six, held = tmp_path / 'six.json', tmp_path / 'held.json'
+    six.write_text(json.dumps(summary([('SiamTPN (robust)', 0.61234, 90.0), ('CSRT', 0.5, 30.0)])))
+    held.write_text(json.dumps(summary([('CSRT', 0.4, 36.0), ('SiamTPN (robust)', 0.4449, 86.0)])))
+    data = tmp_path / 'data.json'
+    data.write_text(json.dumps(DATA))
+    subprocess.run([sys.executable, str(ROOT / 'scripts' / 'make_doc_figures.py'), '--out', str(tmp_path),
+                    '--data', str(data), '--accuracy-from', str(six), str(held),
+                    '--label', 'SiamTPN (robust)=SiamTPN', 'CSRT=CSRT'], check=True, capture_output=True,
+                   timeout=300)
+    assert json.loads(data.read_text())['accuracy_vs_fps']['points'] == [
+        {'tracker': 'SiamTPN', 'six': 0.612, 'held_out': 0.445, 'fps': 88},
+        {'tracker': 'CSRT', 'six': 0.5, 'held_out': 0.4, 'fps': 33}]
+    assert (tmp_path / 'accuracy_vs_fps.png').stat().st_size > 0
+
+
 def test_experiment_tables_are_the_figure_data() -> None:
     for run, expected in DATA['experiments']['runs'].items():
         (block,) = _figure_blocks(f'experiments {run}')
