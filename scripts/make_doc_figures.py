@@ -16,6 +16,7 @@ checked against it by test/test_docs.py) and the shipped model's record
 - speed.png: FPS per backend and precision on each kind of CPU measured.
 """
 import argparse
+import itertools
 import json
 import pathlib
 from typing import Dict, List
@@ -83,7 +84,7 @@ def accuracy_vs_fps(data: dict, record: dict, out: pathlib.Path) -> pathlib.Path
     figure, panels = plt.subplots(1, 2, figsize=(9, 3.8), sharey=True)
     for axes, (part, title) in zip(panels, (('six', 'six shared sequences'),
                                             ('held_out', f"{section['held_out_count']} held-out tracks"))):
-        for colour, point in zip(colours, section['points']):
+        for colour, point in zip(itertools.cycle(colours), section['points']):
             axes.scatter(point['fps'], point[part], s=70, color=colour, label=point['tracker'], zorder=3)
             axes.annotate(f"{point[part]:.3f}", (point['fps'], point[part]), textcoords='offset points',
                           xytext=(6, -11), fontsize=7.5)
@@ -235,6 +236,8 @@ def main() -> None:
     parser.add_argument('--data', default=str(DATA), help='the measured figures (read, and written by '
                                                           '--accuracy-from)')
     args = parser.parse_args()
+    if args.accuracy_from and not args.label:
+        parser.error('--accuracy-from needs --label TRACKER=LABEL for each tracker to draw')
     out, data_path = pathlib.Path(args.out), pathlib.Path(args.data)
     out.mkdir(parents=True, exist_ok=True)
     data = json.loads(data_path.read_text())
