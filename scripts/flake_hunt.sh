@@ -21,6 +21,7 @@ PY="${SIAMTPN_VENV:-$ROOT/.venv}/bin/python"
 DEFAULT_TESTS=(
   test/test_tracker_node.py test/test_tracker_node_field.py test/test_tracker_node_streams.py
   test/test_robust_mode_nodes.py test/test_robust_own_slack_node.py test/test_robust_target_model_node.py
+  test/test_robust_tint_node.py
   test/test_node_shutdown.py
   test/test_dds_round_trip.py
   test/test_image_conversion.py test/test_bag_replay_node.py test/test_bag_tools.py

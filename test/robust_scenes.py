@@ -37,17 +37,18 @@ def scene(count: int, target_at, look_alike_at=None, seed: int = 4, size=(360, 6
     return frames, boxes
 
 
-def look_alike_after_the_target(count: int = 60, followed: int = 34):
+def look_alike_after_the_target(count: int = 60, followed: int = 34, recolour: float = 0.25):
     """Return frames, target boxes and look-alike boxes (None while out of sight) of a look-alike after.
 
     The target, followed for `followed` frames (2 s: enough for its own-likeness record), vanishes; a
-    look-alike of fairly close colours, never seen beside it, comes in from the right.
+    look-alike of fairly close colours (each channel shifted by up to `recolour`), never seen beside
+    it, comes in from the right.
     """
     def look_alike_at(i):
         return None if i < followed else (500 - 12 * (i - followed), 180)
     frames, boxes = scene(count, lambda i: (280 + 2 * i, 180) if i < followed else None,
-                          lambda i: look_alike_at(i) or (-200, -200), recolour=0.25)
-    _, look_alike = scene(count, look_alike_at)
+                          lambda i: look_alike_at(i) or (-200, -200), recolour=recolour)
+    _, look_alike = scene(count, look_alike_at, recolour=recolour)
     return frames, boxes, look_alike
 
 

@@ -10,6 +10,7 @@ from siamtpn_core.robust.candidates import appearance, peak_indices, similarity
 from siamtpn_core.robust.motion import BoxMotion
 from siamtpn_core.robust.quality import FrameEvidence, QualitySettings, TrackQuality
 from siamtpn_core.robust.redetection import RedetectionSchedule, tile_centres
+from siamtpn_core.robust.tint import mean_colour, tint_likeness
 from siamtpn_core.robust.tracker import shape_change_penalty
 from siamtpn_core.synthetic import paste_sprite, random_sprite
 from siamtpn_core.tracker import Tracker, TrackState
@@ -86,6 +87,22 @@ def test_colour_signatures_tell_a_recoloured_look_alike_from_the_target() -> Non
     assert similarity(own, appearance(again, c)) > 0.8
     assert similarity(own, appearance(frame, b)) < similarity(own, appearance(again, c)) - 0.2
     assert similarity(own, appearance(frame, (390, 190, 1, 1))) == 0.0  # nothing inside: no signature
+
+
+def test_the_mean_colour_tells_a_slightly_recoloured_look_alike_that_the_histogram_passes() -> None:
+    rng = np.random.default_rng(3)
+    sprite = random_sprite(rng)
+    look_alike = sprite.recoloured(rng, 0.08)  # every channel shifted by up to 20 levels
+    frame = np.full((200, 400, 3), 90, np.uint8)
+    a = paste_sprite(frame, sprite, (100, 100), 80)
+    b = paste_sprite(frame, look_alike, (300, 100), 80)
+    again = np.full((200, 400, 3), 90, np.uint8)
+    c = paste_sprite(again, sprite, (250, 90), 70)
+    assert similarity(appearance(frame, a), appearance(frame, b)) > 0.9  # the same bins, nearly
+    own = mean_colour(frame, a)
+    assert tint_likeness(own, mean_colour(again, c)) > 0.95
+    assert tint_likeness(own, mean_colour(frame, b)) < 0.7
+    assert mean_colour(frame, (390, 190, 1, 1)) is None and tint_likeness(own, None) == 0.0
 
 
 def test_the_size_penalty_spares_an_unchanged_box_and_grows_with_the_change() -> None:
@@ -191,6 +208,17 @@ def test_a_look_alike_never_met_is_not_taken_for_the_target_when_less_like_it_th
     scene_ = look_alike_after_the_target()
     assert tracking_the_look_alike(robust, RobustConfig(own_slack=None), *scene_, followed=32) >= 5
     assert tracking_the_look_alike(robust, RobustConfig(own_slack=0.1), *scene_, followed=32) == 0
+
+
+def test_a_look_alike_of_nearly_the_targets_colours_is_not_taken_for_it_by_the_mean_colour_rule(
+        robust) -> None:
+    """A look-alike shifted by up to a tenth of full scale per channel, never seen beside the target, comes
+    into view where the target vanished: its histogram passes every colour bar and it is tracked; its mean
+    colour is further from the target's than the target's own strayed while followed, so with the rule
+    it never is."""
+    scene_ = look_alike_after_the_target(recolour=0.1)
+    assert tracking_the_look_alike(robust, RobustConfig(own_slack=0.1), *scene_, followed=32) >= 5
+    assert tracking_the_look_alike(robust, RobustConfig(tint_slack=0.2), *scene_, followed=32) == 0
 
 
 @pytest.mark.parametrize('seed', [4, 5])

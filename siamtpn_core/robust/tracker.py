@@ -28,6 +28,7 @@ from .own_likeness import OwnLikeness
 from .quality import FrameEvidence, QualitySettings, TrackQuality
 from .redetection import RedetectionSchedule
 from .target_model import descriptor, TargetModel
+from .tint import mean_colour, tint_likeness
 
 Box = Tuple[float, float, float, float]
 CameraMotion = Tuple[CameraView, CameraView]  # the views of the previous and of this frame
@@ -68,6 +69,10 @@ class RobustConfig:
     target_model: bool = False
     target_model_weight: float = 0.5
     target_model_bar: float = 0.5
+    # A box's mean colour must be as close to the target's as the target's own has stayed on its trusted
+    # frames (the low quantile of its record) less this slack, in searches and re-acquisition alike
+    # (tint.py): a uniformly recoloured look-alike keeps the histogram, not the mean. None: off.
+    tint_slack: Optional[float] = None
     quality: QualitySettings = field(default_factory=QualitySettings)
 
     @classmethod
@@ -106,6 +111,12 @@ class _Memory:
     template: Optional[np.ndarray]
     recent: Optional[np.ndarray]
     distractors: List[np.ndarray] = field(default_factory=list)
+    tint: Optional[np.ndarray] = None         # the template's mean colour
+    recent_tint: Optional[np.ndarray] = None  # the mean colour of the last trusted frames
+
+    def tint_likeness(self, colour: Optional[np.ndarray]) -> float:
+        """How close a mean colour is to the target's (template or recent), in [0, 1]."""
+        return max(tint_likeness(self.tint, colour), tint_likeness(self.recent_tint, colour))
 
     def likeness(self, signature: Optional[np.ndarray]) -> Tuple[float, float]:
         """(similarity to the target, similarity to the closest remembered look-alike)."""
@@ -131,6 +142,7 @@ class RobustTracker(Tracker):
         self._reacquired = False  # re-acquired on the last frame: the next TRACKING is a recovery
         self._rivals: List[Candidate] = []  # this frame's look-alike peaks, remembered if it is trusted
         self._own = OwnLikeness()
+        self._own_tint = OwnLikeness()
         self._model = TargetModel()
         self._peak_looks: List[Optional[np.ndarray]] = []  # this frame's peaks' target-model descriptors
         self._other_looks: List[Optional[np.ndarray]] = []  # those of the peaks away from the chosen one
@@ -147,10 +159,12 @@ class RobustTracker(Tracker):
         """Take the template and its colours; forget motion, look-alikes and any re-detection."""
         super().init(image, box_xywh)
         signature = appearance(np.asarray(image), self._state)
-        self._memory = _Memory(signature, signature)
+        tint = mean_colour(np.asarray(image), self._state)
+        self._memory = _Memory(signature, signature, tint=tint, recent_tint=tint)
         self._motion = BoxMotion(self._state)
         self._quality.reset()
         self._own.reset()
+        self._own_tint.reset()
         self._model.reset()
         if self.robust.target_model:
             self._model.add(descriptor(np.asarray(image), self._state))
@@ -190,7 +204,10 @@ class RobustTracker(Tracker):
         state = self._quality.update(evidence, self._quality_settings())
         result = self._conclude(image, candidates[best], state)
         if state is TrackState.TRACKING:
-            self._own.add(weighed[best].similarity, math.sqrt(self._state[2] * self._state[3]))
+            side = math.sqrt(self._state[2] * self._state[3])
+            self._own.add(weighed[best].similarity, side)
+            if self.robust.tint_slack is not None:
+                self._own_tint.add(weighed[best].tint, side)
         self.last_decision = Decision('search', tuple(predicted), tuple(weighed), best, evidence.ambiguous,
                                       evidence.looks_right, evidence.jump, result.state)
         return result
@@ -228,20 +245,24 @@ class RobustTracker(Tracker):
             else:
                 similar, rival, likeness = 1.0, 0.0, 1.0
             learnt = self._learnt_likeness(look)
+            tint = self._memory.tint_likeness(mean_colour(image, candidate.box_xywh)) \
+                if self.robust.tint_slack is not None else 1.0
             weight = self.robust.target_model_weight
             value = (candidate.ranked if gated else candidate.score) * gate * max(likeness, 0.01) \
                 * (1 - weight + weight * learnt)
             out.append(WeighedCandidate(candidate.box_xywh, candidate.score, candidate.ranked, gate,
-                                        similar, rival, value, learnt))
+                                        similar, rival, value, learnt, tint))
         return out
 
     def _looks_right(self, candidate: WeighedCandidate, margin: Optional[float],
                      slack: Optional[float] = None) -> bool:
         """As like the target as it has looked like itself, and not clearly closer to a look-alike met."""
-        bar = self._own.bar(self.robust.min_similarity, slack,
-                            math.sqrt(candidate.box_xywh[2] * candidate.box_xywh[3]))
-        return candidate.similarity >= bar and candidate.learnt >= self._learnt_bar() and (
-            margin is None or candidate.rival_similarity - candidate.similarity < margin)
+        side = math.sqrt(candidate.box_xywh[2] * candidate.box_xywh[3])
+        bar = self._own.bar(self.robust.min_similarity, slack, side)
+        tint_bar = self._own_tint.bar(0.0, self.robust.tint_slack, side)
+        return candidate.similarity >= bar and candidate.learnt >= self._learnt_bar() and \
+            candidate.tint >= tint_bar and (
+                margin is None or candidate.rival_similarity - candidate.similarity < margin)
 
     def _learnt_likeness(self, look: Optional[np.ndarray]) -> float:
         if not self.robust.target_model or not self._model.active:
@@ -322,6 +343,9 @@ class RobustTracker(Tracker):
         signature = appearance(image, self._state)
         if signature is not None and self._memory.recent is not None:
             self._memory.recent = 0.9 * self._memory.recent + 0.1 * signature
+        tint = mean_colour(image, self._state) if self.robust.tint_slack is not None else None
+        if tint is not None and self._memory.recent_tint is not None:
+            self._memory.recent_tint = 0.9 * self._memory.recent_tint + 0.1 * tint
 
     def _set_status(self, state: TrackState, frame_hw: Tuple[int, int]) -> bool:
         recovered = (self._status is TrackState.LOST or self._reacquired) and state is TrackState.TRACKING

@@ -142,13 +142,14 @@ class TrackerNode(Node):
                                                 'lost_after_frames', 'crop')}
         settings = {k: v for k, v in settings.items() if not (k in params.CHECKPOINT_CROPS and v == 0)}
         if self._param('tracker_mode') == 'robust':
-            own_slack = self._param('robust_own_slack')
+            own_slack, tint_slack = self._param('robust_own_slack'), self._param('robust_tint_slack')
             settings['robust'] = RobustConfig(motion=self._param('robust_motion'),
                                               distractors=self._param('robust_distractors'),
                                               redetect=self._param('robust_redetect'),
                                               window_influence=self._param('robust_window_influence'),
                                               size_penalty=self._param('robust_size_penalty'),
                                               own_slack=own_slack if own_slack >= 0 else None,
+                                              tint_slack=tint_slack if tint_slack >= 0 else None,
                                               target_model=self._param('robust_target_model'),
                                               ego_motion=self._param('ego_motion'))
         kind = RobustTracker if self._param('tracker_mode') == 'robust' else Tracker

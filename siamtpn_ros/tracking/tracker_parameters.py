@@ -42,6 +42,9 @@ DEFAULTS: Dict[str, Tuple[Any, str]] = {
     'robust_own_slack': (-1.0, 'robust mode: a searched box must look as much like the target as it has '
                                'looked like itself, less this slack (0.1 keeps look-alikes out); negative: '
                                'off'),
+    'robust_tint_slack': (-1.0, "robust mode: a box's mean colour must be as close to the target's as the "
+                                'target has stayed to itself, less this slack (0.2 keeps slightly recoloured '
+                                'look-alikes out); negative: off'),
     'robust_target_model': (False, 'robust mode: learn online what tells the target from the other peaks '
                                    'seen beside it, and refuse a box placed nearer those'),
     'ego_motion': (True, 'robust mode: move the search by the head motion seen on joint_states (with '
@@ -65,7 +68,7 @@ RESTART_ONLY = ('weights', 'model', 'backend', 'precision', 'threads', 'search_s
                 'search_factor', 'template_factor', 'hanning_factor', 'compressed', 'image_reliability',
                 'tracker_mode', 'robust_motion', 'robust_distractors', 'robust_redetect', 'ego_motion',
                 'robust_window_influence', 'robust_size_penalty', 'robust_own_slack', 'robust_target_model',
-                'pan_joint', 'tilt_joint')
+                'robust_tint_slack', 'pan_joint', 'tilt_joint')
 
 _CHECKS: Dict[str, Tuple[Callable[[Any], bool], str]] = {
     'threads': (lambda v: v >= 1, 'must be >= 1'),
@@ -77,6 +80,7 @@ _CHECKS: Dict[str, Tuple[Callable[[Any], bool], str]] = {
     'robust_window_influence': (lambda v: 0 <= v <= 1, 'must be in [0, 1]'),
     'robust_size_penalty': (lambda v: 0 <= v <= 10, 'must be in [0, 10]'),
     'robust_own_slack': (lambda v: v <= 1, 'must be <= 1 (negative: off)'),
+    'robust_tint_slack': (lambda v: v <= 1, 'must be <= 1 (negative: off)'),
     'score_threshold': (lambda v: 0 <= v <= 1, 'must be in [0, 1]'),
     'lost_after_frames': (lambda v: v >= 1, 'must be >= 1'),
     'max_frame_age_ms': (lambda v: v >= 0, 'must be >= 0'),

@@ -1,0 +1,37 @@
+"""A box's mean colour, and how close it is to the target's: what a recoloured look-alike cannot match.
+
+The colour histogram is coarse (12 x 4 x 4 bins): an object whose colours are all shifted by a few
+tens of levels mostly stays in the same bins and looks like the target. Its mean colour moves by the
+whole shift. The target's own mean, on the other hand, stays within a few levels of itself while it is
+followed under steady light, so a box whose mean lies further from the target's than the target has
+strayed from itself is not the target.
+"""
+from typing import Optional, Sequence
+
+import cv2
+import numpy as np
+
+INNER_MARGIN = 0.2  # of each side, left out: a box's corners are mostly background
+SCALE = 20.0  # Lab units (of 255) at which the likeness falls to 1/e
+
+
+def mean_colour(image: np.ndarray, box_xywh: Sequence[float]) -> Optional[np.ndarray]:
+    """Return the mean Lab colour (0-255 units) of the inner part of a box, or None if it is empty."""
+    height, width = image.shape[:2]
+    x, y, w, h = box_xywh
+    m = INNER_MARGIN
+    x1, y1 = max(0, int(round(x + w * m))), max(0, int(round(y + h * m)))
+    x2, y2 = min(width, int(round(x + w * (1 - m)))), min(height, int(round(y + h * (1 - m))))
+    if x2 - x1 < 2 or y2 - y1 < 2:
+        return None
+    step = max(1, max(x2 - x1, y2 - y1) // 32)  # the mean needs a sample, not every pixel
+    patch = np.ascontiguousarray(image[y1:y2:step, x1:x2:step])
+    lab = cv2.cvtColor(patch, cv2.COLOR_RGB2LAB).reshape(-1, 3).astype(np.float64)
+    return lab.mean(axis=0)
+
+
+def tint_likeness(reference: Optional[np.ndarray], colour: Optional[np.ndarray]) -> float:
+    """exp(-distance / SCALE) between two mean colours, in (0, 1] (1: the same); 0 if either is None."""
+    if reference is None or colour is None:
+        return 0.0
+    return float(np.exp(-np.linalg.norm(reference - colour) / SCALE))
