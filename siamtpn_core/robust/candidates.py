@@ -45,6 +45,16 @@ def centre_distance(a: Sequence[float], b: Sequence[float]) -> float:
     return math.hypot(a[0] + a[2] / 2 - b[0] - b[2] / 2, a[1] + a[3] / 2 - b[1] - b[3] / 2)
 
 
+def inner_bounds(shape: Sequence[int], box_xywh: Sequence[float],
+                 margin: float) -> Tuple[int, int, int, int]:
+    """Return x1, y1, x2, y2 of a box less `margin` of each side, rounded, clipped to a `shape` frame."""
+    height, width = shape[:2]
+    x, y, w, h = box_xywh
+    x1, y1 = max(0, int(round(x + w * margin))), max(0, int(round(y + h * margin)))
+    x2, y2 = min(width, int(round(x + w * (1 - margin)))), min(height, int(round(y + h * (1 - margin))))
+    return x1, y1, x2, y2
+
+
 def appearance(image: np.ndarray, box_xywh: Sequence[float]) -> Optional[np.ndarray]:
     """Colour signature of the image inside a box: a normalised HSV histogram (None if empty)."""
     height, width = image.shape[:2]

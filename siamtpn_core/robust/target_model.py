@@ -12,17 +12,15 @@ from typing import Deque, Optional, Sequence
 import cv2
 import numpy as np
 
+from .candidates import inner_bounds
+
 GRID = 3
 INNER_MARGIN = 0.15  # of each side, left out: a box's corners are mostly background
 
 
 def descriptor(image: np.ndarray, box_xywh: Sequence[float]) -> Optional[np.ndarray]:
     """Return the box's layout of colours: Lab means on a 3 x 3 grid and Lab spread (30 values), or None."""
-    height, width = image.shape[:2]
-    x, y, w, h = box_xywh
-    m = INNER_MARGIN
-    x1, y1 = max(0, int(round(x + w * m))), max(0, int(round(y + h * m)))
-    x2, y2 = min(width, int(round(x + w * (1 - m)))), min(height, int(round(y + h * (1 - m))))
+    x1, y1, x2, y2 = inner_bounds(image.shape, box_xywh, INNER_MARGIN)
     if x2 - x1 < GRID or y2 - y1 < GRID:
         return None
     patch = image[y1:y2, x1:x2]

@@ -11,17 +11,15 @@ from typing import Optional, Sequence
 import cv2
 import numpy as np
 
+from .candidates import inner_bounds
+
 INNER_MARGIN = 0.2  # of each side, left out: a box's corners are mostly background
 SCALE = 20.0  # Lab units (of 255) at which the likeness falls to 1/e
 
 
 def mean_colour(image: np.ndarray, box_xywh: Sequence[float]) -> Optional[np.ndarray]:
     """Return the mean Lab colour (0-255 units) of the inner part of a box, or None if it is empty."""
-    height, width = image.shape[:2]
-    x, y, w, h = box_xywh
-    m = INNER_MARGIN
-    x1, y1 = max(0, int(round(x + w * m))), max(0, int(round(y + h * m)))
-    x2, y2 = min(width, int(round(x + w * (1 - m)))), min(height, int(round(y + h * (1 - m))))
+    x1, y1, x2, y2 = inner_bounds(image.shape, box_xywh, INNER_MARGIN)
     if x2 - x1 < 2 or y2 - y1 < 2:
         return None
     step = max(1, max(x2 - x1, y2 - y1) // 32)  # the mean needs a sample, not every pixel
