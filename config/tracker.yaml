@@ -25,7 +25,7 @@ tracker_node:
     robust_size_penalty: 0.15 # robust: penalty on a change of box size or aspect ratio (0: none)
     robust_own_slack: -1.0    # robust: a box must look as like the target as it stays, less this (0.1); <0: off
     robust_target_model: false  # robust: learn what tells the target from the peaks beside it online
-    robust_tint_slack: -1.0   # robust: a box's mean colour must be as close to the target's as it stays, less this (0.2); <0: off
+    robust_tint_slack: 0.3    # robust: a box's mean chroma must be as close to the target's as it stays, less this; <0: off
     ego_motion: true          # robust: shift the search by the head's motion (joint_states + camera_info)
     pan_joint: pan_joint      # joint names in joint_states (REP 103: pan positive left, tilt positive down)
     tilt_joint: tilt_joint

@@ -37,7 +37,7 @@ def scene(count: int, target_at, look_alike_at=None, seed: int = 4, size=(360, 6
     return frames, boxes
 
 
-def look_alike_after_the_target(count: int = 60, followed: int = 34, recolour: float = 0.25):
+def look_alike_after_the_target(count: int = 60, followed: int = 34, recolour: float = 0.25, seed: int = 4):
     """Return frames, target boxes and look-alike boxes (None while out of sight) of a look-alike after.
 
     The target, followed for `followed` frames (2 s: enough for its own-likeness record), vanishes; a
@@ -47,8 +47,8 @@ def look_alike_after_the_target(count: int = 60, followed: int = 34, recolour: f
     def look_alike_at(i):
         return None if i < followed else (500 - 12 * (i - followed), 180)
     frames, boxes = scene(count, lambda i: (280 + 2 * i, 180) if i < followed else None,
-                          lambda i: look_alike_at(i) or (-200, -200), recolour=recolour)
-    _, look_alike = scene(count, look_alike_at, recolour=recolour)
+                          lambda i: look_alike_at(i) or (-200, -200), seed=seed, recolour=recolour)
+    _, look_alike = scene(count, look_alike_at, seed=seed, recolour=recolour)
     return frames, boxes, look_alike
 
 

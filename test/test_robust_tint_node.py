@@ -12,7 +12,7 @@ from siamtpn_core.robust import RobustConfig
 
 @launch_pytest.fixture(scope='module')
 def tint_launch(ros_env: dict) -> launch_helpers.LaunchFixture:
-    tracker = launch_helpers.robust_tracker(robust_tint_slack=0.2)
+    tracker = launch_helpers.robust_tracker(robust_tint_slack=-1.0)
     return launch_helpers.isolated(ros_env, tracker)
 
 
@@ -25,10 +25,12 @@ def tint_node(tint_launch: launch_helpers.LaunchFixture,
     yield from launch_helpers.launched_tracker(tint_launch, event_loop)
 
 
-def test_the_node_refuses_a_slightly_recoloured_look_alike_as_the_core_tracker_does(tint_node):
-    """A look-alike of nearly the target's colours comes into view where the target vanished: the node's
-    states equal the core tracker's with the mean-colour rule, which differ from those without it."""
-    frames, boxes, _ = look_alike_after_the_target(recolour=0.1)
-    expected = core_states(RobustConfig(tint_slack=0.2), frames, boxes[0])
+def test_the_node_with_the_rule_off_follows_a_slightly_recoloured_look_alike_as_the_core_tracker_does(
+        tint_node):
+    """A look-alike of nearly the target's colours comes into view where the target vanished: with
+    robust_tint_slack negative the node's states equal the core tracker's without the mean-chroma rule,
+    which differ from those of the default (the rule on)."""
+    frames, boxes, _ = look_alike_after_the_target(recolour=0.1, seed=7)
+    expected = core_states(RobustConfig(tint_slack=None), frames, boxes[0])
     assert expected != core_states(RobustConfig(), frames, boxes[0])  # the rule changes what happens
     assert tint_node.states(frames, boxes[0]) == expected

@@ -105,6 +105,18 @@ def test_the_mean_colour_tells_a_slightly_recoloured_look_alike_that_the_histogr
     assert mean_colour(frame, (390, 190, 1, 1)) is None and tint_likeness(own, None) == 0.0
 
 
+def test_a_change_of_light_moves_the_targets_mean_chroma_less_than_a_recolouring_does() -> None:
+    """The whole scene 20 % darker or brighter (shade, exposure) leaves the target's mean chroma closer to
+    its own than a look-alike shifted by up to 20 levels per channel comes (the test above: < 0.7)."""
+    rng = np.random.default_rng(3)
+    frame = np.full((200, 400, 3), 90, np.uint8)
+    box = paste_sprite(frame, random_sprite(rng), (100, 100), 80)
+    own = mean_colour(frame, box)
+    for gain in (0.8, 1.2):
+        lit = np.clip(frame.astype(np.float32) * gain, 0, 255).astype(np.uint8)
+        assert tint_likeness(own, mean_colour(lit, box)) > 0.72
+
+
 def test_the_size_penalty_spares_an_unchanged_box_and_grows_with_the_change() -> None:
     # ltrb per point: the same 0.2 x 0.1 box, one twice as large, one of the other aspect ratio.
     same, double, turned = [0.1, 0.05, 0.1, 0.05], [0.2, 0.1, 0.2, 0.1], [0.05, 0.1, 0.05, 0.1]
@@ -213,12 +225,13 @@ def test_a_look_alike_never_met_is_not_taken_for_the_target_when_less_like_it_th
 def test_a_look_alike_of_nearly_the_targets_colours_is_not_taken_for_it_by_the_mean_colour_rule(
         robust) -> None:
     """A look-alike shifted by up to a tenth of full scale per channel, never seen beside the target, comes
-    into view where the target vanished: its histogram passes every colour bar and it is tracked; its mean
-    colour is further from the target's than the target's own strayed while followed, so with the rule
-    it never is."""
-    scene_ = look_alike_after_the_target(recolour=0.1)
-    assert tracking_the_look_alike(robust, RobustConfig(own_slack=0.1), *scene_, followed=32) >= 5
-    assert tracking_the_look_alike(robust, RobustConfig(tint_slack=0.2), *scene_, followed=32) == 0
+    into view where the target vanished: its histogram passes the own-likeness bar and it is tracked; its
+    mean chroma is further from the target's than the target's own strayed while followed, so with the
+    rule it never is."""
+    scene_ = look_alike_after_the_target(recolour=0.1, seed=7)
+    assert tracking_the_look_alike(robust, RobustConfig(own_slack=0.1, tint_slack=None), *scene_,
+                                   followed=32) >= 5
+    assert tracking_the_look_alike(robust, RobustConfig(tint_slack=0.3), *scene_, followed=32) == 0
 
 
 @pytest.mark.parametrize('seed', [4, 5])

@@ -69,10 +69,11 @@ class RobustConfig:
     target_model: bool = False
     target_model_weight: float = 0.5
     target_model_bar: float = 0.5
-    # A box's mean colour must be as close to the target's as the target's own has stayed on its trusted
+    # A box's mean chroma must be as close to the target's as the target's own has stayed on its trusted
     # frames (the low quantile of its record) less this slack, in searches and re-acquisition alike
-    # (tint.py): a uniformly recoloured look-alike keeps the histogram, not the mean. None: off.
-    tint_slack: Optional[float] = None
+    # (tint.py): a uniformly recoloured look-alike keeps the histogram, not the mean. None: off. 0.3 takes
+    # the loop's switches from 18 to 5 at no cost on the real sequences (docs/tracking_modes.md).
+    tint_slack: Optional[float] = 0.3
     quality: QualitySettings = field(default_factory=QualitySettings)
 
     @classmethod
@@ -111,11 +112,11 @@ class _Memory:
     template: Optional[np.ndarray]
     recent: Optional[np.ndarray]
     distractors: List[np.ndarray] = field(default_factory=list)
-    tint: Optional[np.ndarray] = None         # the template's mean colour
-    recent_tint: Optional[np.ndarray] = None  # the mean colour of the last trusted frames
+    tint: Optional[np.ndarray] = None         # the template's mean chroma
+    recent_tint: Optional[np.ndarray] = None  # the mean chroma of the last trusted frames
 
     def tint_likeness(self, colour: Optional[np.ndarray]) -> float:
-        """How close a mean colour is to the target's (template or recent), in [0, 1]."""
+        """How close a mean chroma is to the target's (template or recent), in [0, 1]."""
         return max(tint_likeness(self.tint, colour), tint_likeness(self.recent_tint, colour))
 
     def likeness(self, signature: Optional[np.ndarray]) -> Tuple[float, float]:

@@ -42,9 +42,9 @@ DEFAULTS: Dict[str, Tuple[Any, str]] = {
     'robust_own_slack': (-1.0, 'robust mode: a searched box must look as much like the target as it has '
                                'looked like itself, less this slack (0.1 keeps look-alikes out); negative: '
                                'off'),
-    'robust_tint_slack': (-1.0, "robust mode: a box's mean colour must be as close to the target's as the "
-                                'target has stayed to itself, less this slack (0.2 keeps slightly recoloured '
-                                'look-alikes out); negative: off'),
+    'robust_tint_slack': (ROBUST.tint_slack, "robust mode: a box's mean chroma must be as close to the "
+                                             "target's as the target has stayed to itself, less this slack "
+                                             '(keeps recoloured look-alikes out); negative: off'),
     'robust_target_model': (False, 'robust mode: learn online what tells the target from the other peaks '
                                    'seen beside it, and refuse a box placed nearer those'),
     'ego_motion': (True, 'robust mode: move the search by the head motion seen on joint_states (with '
