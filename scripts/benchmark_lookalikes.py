@@ -111,7 +111,8 @@ def switch_table(runs: List[dict], limit: int = 40) -> str:
     """Markdown: a row per switch (the first `limit`)."""
     rows = ['| run | t s | onto | cause | frames off | taken: score, colour, rival colour, gate '
             '| target peak: score, colour, gate | jump (sides) | at TRACKING: score, colour, rival colour '
-            '| target model: taken, target | state checks passed |', '|' + '---|' * 11]
+            '| target model: taken, target | chroma: taken, target | state checks passed |',
+            '|' + '---|' * 12]
     listed = [(r['name'], s) for r in runs for s in r['switches']][:limit]
     for name, s in listed:
         rows.append(f'| {name} | {s.t:.1f} | {s.onto} | {s.cause} | {s.frames_off} | '
@@ -119,7 +120,9 @@ def switch_table(runs: List[dict], limit: int = 40) -> str:
                     f'{_f(s.taken_gate)} | {_f(s.target_score)}, {_f(s.target_similarity)}, '
                     f'{_f(s.target_gate)} | {_f(s.jump_sides)} | {_f(s.onset_score)}, '
                     f'{_f(s.onset_similarity)}, {_f(s.onset_rival_similarity)} | '
-                    f'{_f(s.taken_learnt)}, {_f(s.target_learnt)} | {s.state_checks or "–"} |')
+                    f'{_f(s.taken_learnt)}, {_f(s.target_learnt)} | '
+                    f'{_f(s.taken_tint)}, {_f(s.target_tint)} | '
+                    f'{s.state_checks or "–"} |')
     return '\n'.join(rows)
 
 

@@ -133,7 +133,7 @@ def test_the_benchmark_counts_and_explains_the_switches_of_a_seed(tmp_path) -> N
     """One seed without the look-alike rules (it takes look-alikes): table, JSON and audit agree."""
     result = run_benchmark('--seeds', '10', '--sequences', '', '--output', str(tmp_path / 'out'),
                            '--robust', 'rival_margin=none', 'reacquire_rival_margin=none', 'own_slack=none',
-                           cwd=tmp_path)
+                           'tint_slack=none', cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     report = json.loads((tmp_path / 'out' / 'lookalikes.json').read_text())
     assert report['robust']['rival_margin'] is None
@@ -146,6 +146,7 @@ def test_the_benchmark_counts_and_explains_the_switches_of_a_seed(tmp_path) -> N
     assert summary['tracking_off_share'] == pytest.approx(run['frames_tracking_off'] / run['frames_tracking'])
     assert '| procedural | 1 |' in (tmp_path / 'out' / 'lookalikes.md').read_text()
     assert all(s['taken_learnt'] == 1.0 for s in run['switches'])   # the target model is off: no say
+    assert all(s['taken_tint'] == 1.0 for s in run['switches'])     # the mean-chroma rule is off too
 
 
 def test_the_benchmark_refuses_unknown_settings_and_bad_seeds(tmp_path) -> None:

@@ -49,6 +49,8 @@ class Switch:
     onset_rival_similarity: float = math.nan
     taken_learnt: float = math.nan   # the online target model's place for the taken peak and the target's
     target_learnt: float = math.nan
+    taken_tint: float = math.nan     # mean-chroma likeness to the target of the taken peak and the target's
+    target_tint: float = math.nan
 
 
 def off_target(frame: LoopFrame) -> bool:
@@ -97,7 +99,8 @@ def explain(frames: Sequence[LoopFrame], onset: int, frames_off: int) -> Switch:
         *((target.score, target.similarity, target.gate) if target else (math.nan,) * 3),
         centre_distance(taken.box_xywh, decision.predicted) / side, len(decision.candidates),
         *((onset.score, onset.similarity, onset.rival_similarity) if onset else (math.nan,) * 3),
-        taken_learnt=taken.learnt, target_learnt=target.learnt if target else math.nan)
+        taken_learnt=taken.learnt, target_learnt=target.learnt if target else math.nan,
+        taken_tint=taken.tint, target_tint=target.tint if target else math.nan)
 
 
 def _first_wrong_decision(frames: Sequence[LoopFrame], onset: int) -> Optional[Decision]:
