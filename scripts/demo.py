@@ -53,6 +53,7 @@ RECORDED = {'/camera/image_raw': (Image, 'sensor_msgs/msg/Image'),
             '/tracker_node/timing': (DiagnosticArray, 'diagnostic_msgs/msg/DiagnosticArray'),
             '/ptz_controller_node/cmd': (JointState, 'sensor_msgs/msg/JointState')}
 SIM_RATE_HZ = 15.0
+FRAME_SIZE = (640, 360)  # ptz_sim_node's default width and height
 # The nodes wired as launch/ptz_sim.launch.py wires them: the tracker sees the head's motion and the
 # camera's focal length, the controller holds the head whenever the tracker is not sure.
 TRACKER_REMAPS = ['image:=/camera/image_raw', 'camera_info:=/camera/camera_info']
@@ -93,7 +94,7 @@ class Operator(ClientNode):
     def set_target(self, view_timeout_s: float) -> None:
         """Pick the target by its true box once it is in view, as a person draws it (PickError if not)."""
         pick_target(self, lambda: self.truth[-1] if self.truth else None, lambda: self.detections,
-                    lambda text: say('2/5', text), view_timeout_s=view_timeout_s)
+                    lambda text: say('2/5', text), view_timeout_s=view_timeout_s, frame_size=FRAME_SIZE)
 
 
 def console(args, env: Dict[str, str], logs: str) -> list:
@@ -112,8 +113,9 @@ def run_simulation(args, env: Dict[str, str], bag: str) -> None:
     logs = os.path.join(args.output, 'logs')
     os.makedirs(logs, exist_ok=True)
     camera = f'a window into {args.sequence}' if args.sequence else 'the procedural world'
-    say('1/5', f'starting ptz_sim_node (640x360 at {args.rate:g} Hz, {camera}), tracker_node (default model, '
-        '1 thread) and ptz_controller_node')
+    width, height = FRAME_SIZE
+    say('1/5', f'starting ptz_sim_node ({width}x{height} at {args.rate:g} Hz, {camera}), tracker_node '
+        '(default model, 1 thread) and ptz_controller_node')
     simulator = sim_parameters(args.sequence, args.fps) if args.sequence else {
         'seed': args.seed, 'rate_hz': SIM_RATE_HZ, 'target_speed': args.speed,
         'start_offset_deg': args.start_offset_deg}
@@ -121,7 +123,7 @@ def run_simulation(args, env: Dict[str, str], bag: str) -> None:
         *console(args, env, logs),
         start_node('tracker_node', {'weights': args.weights, 'threads': 1},
                    remaps=TRACKER_REMAPS, env=env, log_path=os.path.join(logs, 'tracker.log')),
-        start_node('ptz_controller_node', {'image_width': 640, 'image_height': 360},
+        start_node('ptz_controller_node', {'image_width': FRAME_SIZE[0], 'image_height': FRAME_SIZE[1]},
                    remaps=CONTROLLER_REMAPS, env=env, log_path=os.path.join(logs, 'controller.log')),
     ]
     try:

@@ -1,4 +1,4 @@
-"""The operator's pick waits for the target to come into view: ptz_sim_node's real stream, over DDS.
+"""The operator's pick waits for the target to come wholly into view: ptz_sim_node's real stream, over DDS.
 
 The demo crashed (`TypeError: 'NoneType' object is not iterable`) when its nodes came up after the
 simulated target had left the view: it picked the latest ground truth, which had no box.
@@ -26,7 +26,7 @@ def sim_launch(ros_env: dict) -> launch_helpers.LaunchFixture:
 
 
 @pytest.mark.launch(fixture=sim_launch)
-def test_the_pick_waits_until_the_target_is_in_view(sim_launch) -> None:
+def test_the_pick_waits_until_the_target_is_in_view_and_not_cut_by_the_border(sim_launch) -> None:
     client = Client('operator_pick_test')
     truth = []
     client.node.create_subscription(Detection2D, '/groundtruth', truth.append, RELIABLE)
@@ -42,9 +42,15 @@ def test_the_pick_waits_until_the_target_is_in_view(sim_launch) -> None:
         assert all(visible_box(t) is None for t in truth), 'the target came into view early: move it off'
         assert reports and all('waiting for the target to come into view' in r for r in reports)
 
-        box = wait_for_target(client, lambda: truth[-1], 60.0, reports.append, every_s=5.0)
+        size = (SIM['width'], SIM['height'])
+        box = wait_for_target(client, lambda: truth[-1], 60.0, reports.append, every_s=5.0, frame_size=size)
         assert box is not None, sim_launch[1].output()
-        assert box == visible_box(truth[-1]) and box[2] > 0 and box[3] > 0
+        assert box == visible_box(truth[-1], size) and box[2] > 0 and box[3] > 0
         assert sum(visible_box(t) is None for t in truth) > 30  # the first boxes were absent
+        # It came in across the border: half in view, it was not picked until the border no longer cut it.
+        cut = [t for t in truth if visible_box(t) is not None and visible_box(t, size) is None]
+        assert cut, 'the target was never cut by the border: nothing tested'
+        x, y, w, h = box
+        assert x >= 2 and y >= 2 and x + w <= size[0] - 2 and y + h <= size[1] - 2
     finally:
         client.close()
