@@ -234,6 +234,15 @@ def test_a_look_alike_of_nearly_the_targets_colours_is_not_taken_for_it_by_the_m
     assert tracking_the_look_alike(robust, RobustConfig(tint_slack=0.3), *scene_, followed=32) == 0
 
 
+def test_before_the_record_fills_a_look_alike_of_another_chroma_is_refused_by_the_minimum(robust) -> None:
+    """The target vanishes after 14 frames (under 1 s: the own-likeness records count from 30) and a
+    look-alike shifted by up to a fifth of full scale per channel comes into view where it was: the
+    mean-chroma minimum (off by default) refuses it, the default tracks it."""
+    scene_ = look_alike_after_the_target(count=40, followed=14, recolour=0.2, seed=7)
+    assert tracking_the_look_alike(robust, RobustConfig(), *scene_, followed=12) >= 5
+    assert tracking_the_look_alike(robust, RobustConfig(tint_minimum=0.5), *scene_, followed=12) == 0
+
+
 @pytest.mark.parametrize('seed', [4, 5])
 def test_a_look_alike_of_the_targets_own_colours_met_beside_it_is_told_apart_by_the_target_model(
         robust, seed) -> None:

@@ -74,6 +74,10 @@ class RobustConfig:
     # (tint.py): a uniformly recoloured look-alike keeps the histogram, not the mean. None: off. 0.3 takes
     # the loop's switches from 18 to 5 at no cost on the real sequences (docs/tracking_modes.md).
     tint_slack: Optional[float] = 0.3
+    # A likeness the mean chroma needs always, also before that record has its 30 frames. Off (0): 0.5
+    # takes the loop's switches on seeds 2000-2049 from 31 to 9, but a zoom moves the target's own chroma
+    # likeness down to 0.24 and the demo loses its target.
+    tint_minimum: float = 0.0
     quality: QualitySettings = field(default_factory=QualitySettings)
 
     @classmethod
@@ -260,7 +264,7 @@ class RobustTracker(Tracker):
         """As like the target as it has looked like itself, and not clearly closer to a look-alike met."""
         side = math.sqrt(candidate.box_xywh[2] * candidate.box_xywh[3])
         bar = self._own.bar(self.robust.min_similarity, slack, side)
-        tint_bar = self._own_tint.bar(0.0, self.robust.tint_slack, side)
+        tint_bar = self._own_tint.bar(self.robust.tint_minimum, self.robust.tint_slack, side)
         return candidate.similarity >= bar and candidate.learnt >= self._learnt_bar() and \
             candidate.tint >= tint_bar and (
                 margin is None or candidate.rival_similarity - candidate.similarity < margin)
