@@ -24,7 +24,7 @@ class WeighedCandidate:
     rival_similarity: float  # likeness to the closest remembered look-alike
     value: float        # what the choice maximised
     learnt: float = 1.0  # the online target model's place for it (0: like other peaks, 1: the target)
-    tint: float = 1.0    # mean-colour likeness to the target (1: the same; 1.0 while that rule is off)
+    tint: float = 1.0    # mean-chroma likeness to the target (1: the same; 1.0 while that rule is off)
 
 
 @dataclass(frozen=True)

@@ -122,6 +122,11 @@ class TrackerNode(Node):
     def _param(self, name: str):
         return self.get_parameter(name).value
 
+    def _slack(self, name: str) -> Optional[float]:
+        """Return a slack parameter's value, or None (the rule off) where it is negative."""
+        value = self._param(name)
+        return value if value >= 0 else None
+
     def _load_tracker(self) -> Tracker:
         weights = self._param('weights')
         for name in params.DEFAULTS:
@@ -142,14 +147,13 @@ class TrackerNode(Node):
                                                 'lost_after_frames', 'crop')}
         settings = {k: v for k, v in settings.items() if not (k in params.CHECKPOINT_CROPS and v == 0)}
         if self._param('tracker_mode') == 'robust':
-            own_slack, tint_slack = self._param('robust_own_slack'), self._param('robust_tint_slack')
             settings['robust'] = RobustConfig(motion=self._param('robust_motion'),
                                               distractors=self._param('robust_distractors'),
                                               redetect=self._param('robust_redetect'),
                                               window_influence=self._param('robust_window_influence'),
                                               size_penalty=self._param('robust_size_penalty'),
-                                              own_slack=own_slack if own_slack >= 0 else None,
-                                              tint_slack=tint_slack if tint_slack >= 0 else None,
+                                              own_slack=self._slack('robust_own_slack'),
+                                              tint_slack=self._slack('robust_tint_slack'),
                                               target_model=self._param('robust_target_model'),
                                               ego_motion=self._param('ego_motion'))
         kind = RobustTracker if self._param('tracker_mode') == 'robust' else Tracker
