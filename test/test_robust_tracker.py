@@ -1,5 +1,6 @@
 """The robust tracker mode: each mechanism on constructed cases, and the tracker on scripted scenes."""
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ from siamtpn_core.synthetic import paste_sprite, random_sprite
 from siamtpn_core.tracker import Tracker, TrackState
 from siamtpn_ros.ptz.ptz_scene import HeadState, PtzWorld
 from siamtpn_ros.ptz.simulated_loop import iou, run_loop
+from siamtpn_ros.ptz.switch_audit import find_switches
 from robust_scenes import centre, look_alike_after_the_target, look_alike_beside_then_in_place, scene, view
 
 
@@ -207,9 +209,9 @@ def test_a_look_alike_met_beside_the_target_is_not_taken_for_it_when_the_target_
     """The look-alike stands 1.6 sides away (remembered as a rival), then moves onto the spot where the
     target vanished: without the rival rule it is tracked with full confidence, with it never."""
     scene_ = look_alike_beside_then_in_place(recolour=0.35)
-    without = RobustConfig(rival_margin=None, reacquire_rival_margin=None, own_slack=None)
+    without = RobustConfig(rival_margin=None, reacquire_rival_margin=None, own_slack=None, tint_slack=None)
     assert tracking_the_look_alike(robust, without, *scene_, followed=11) >= 10
-    rule_alone = RobustConfig(own_slack=None)
+    rule_alone = RobustConfig(own_slack=None, tint_slack=None)
     assert tracking_the_look_alike(robust, rule_alone, *scene_, followed=11) == 0
 
 
@@ -234,13 +236,35 @@ def test_a_look_alike_of_nearly_the_targets_colours_is_not_taken_for_it_by_the_m
     assert tracking_the_look_alike(robust, RobustConfig(tint_slack=0.3), *scene_, followed=32) == 0
 
 
-def test_before_the_record_fills_a_look_alike_of_another_chroma_is_refused_by_the_minimum(robust) -> None:
-    """The target vanishes after 14 frames (under 1 s: the own-likeness records count from 30) and a
-    look-alike shifted by up to a fifth of full scale per channel comes into view where it was: the
-    mean-chroma minimum (off by default) refuses it, the default tracks it."""
+def test_before_a_30_frame_record_fills_a_look_alike_of_another_chroma_is_refused_by_a_5_frame_one(
+        robust) -> None:
+    """The target vanishes after 14 frames (under 1 s) and a look-alike shifted by up to a fifth of full
+    scale per channel comes into view where it was: with a chroma record of 30 frames (the default until
+    2026-12-24 night) it is tracked; the mean-chroma minimum (off by default) and the default 5-frame
+    record refuse it."""
     scene_ = look_alike_after_the_target(count=40, followed=14, recolour=0.2, seed=7)
-    assert tracking_the_look_alike(robust, RobustConfig(), *scene_, followed=12) >= 5
-    assert tracking_the_look_alike(robust, RobustConfig(tint_minimum=0.5), *scene_, followed=12) == 0
+    late = RobustConfig(tint_record_frames=30)
+    assert tracking_the_look_alike(robust, late, *scene_, followed=12) >= 5
+    assert tracking_the_look_alike(robust, replace(late, tint_minimum=0.5), *scene_, followed=12) == 0
+    assert tracking_the_look_alike(robust, RobustConfig(), *scene_, followed=12) == 0
+
+
+def test_a_box_sliding_onto_a_look_alike_early_teaches_neither_the_look_nor_its_record(robust) -> None:
+    """Loop seed 2044 (a tuning seed), 1.2 s in, the head still zooming: a look-alike of other chroma
+    overlaps the target and the box slides onto it over half a second, each frame a little less like the
+    target. If every trusted frame refreshes the remembered chroma and the bar waits for 30 frames, the
+    tracker follows the look-alike away at 2.1 s. With the default (the record from 5 frames, and frames
+    that stray below its floor less 0.2 refreshing neither the look nor the record) it declares the
+    target LOST and finds it again by sweeping."""
+    def run(settings: RobustConfig, seconds: float):
+        tracker = RobustTracker(robust.backend, robust.config, robust.network_config, settings)
+        return run_loop(tracker, 2044, seconds=seconds)
+    every_frame = run(RobustConfig(tint_record_frames=30, tint_update_slack=None), 3.0)
+    assert [round(s.t, 1) for s in find_switches(every_frame)] == [2.1]
+    guarded = run(RobustConfig(), 6.5)
+    assert find_switches(guarded) == []
+    assert any(f.state is TrackState.LOST for f in guarded.frames)
+    assert all(f.state is TrackState.TRACKING and iou(f.box, f.truth) > 0.5 for f in guarded.frames[-5:])
 
 
 @pytest.mark.parametrize('seed', [4, 5])

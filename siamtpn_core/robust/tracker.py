@@ -78,6 +78,14 @@ class RobustConfig:
     # takes the loop's switches on seeds 2000-2049 from 31 to 9, but a zoom moves the target's own chroma
     # likeness down to 0.24 and the demo loses its target.
     tint_minimum: float = 0.0
+    # Trusted frames the chroma record needs before its bar holds: 5, so that it guards the first 2 s too.
+    tint_record_frames: int = 5
+    # A trusted frame whose chroma likeness lies below the record's floor less this slack refreshes
+    # neither the remembered look nor the record: a box sliding onto a look-alike that overlaps the
+    # target would teach them its colours, and the bar would follow it. None: every trusted frame does.
+    # With the 5-frame record: the loop's seeds 2000-2049 31 (24) -> 14 (5) switches, real sequences
+    # unchanged (docs/tracking_modes.md).
+    tint_update_slack: Optional[float] = 0.2
     quality: QualitySettings = field(default_factory=QualitySettings)
 
     @classmethod
@@ -147,7 +155,7 @@ class RobustTracker(Tracker):
         self._reacquired = False  # re-acquired on the last frame: the next TRACKING is a recovery
         self._rivals: List[Candidate] = []  # this frame's look-alike peaks, remembered if it is trusted
         self._own = OwnLikeness()
-        self._own_tint = OwnLikeness()
+        self._own_tint = OwnLikeness(min_frames=robust.tint_record_frames)
         self._model = TargetModel()
         self._peak_looks: List[Optional[np.ndarray]] = []  # this frame's peaks' target-model descriptors
         self._other_looks: List[Optional[np.ndarray]] = []  # those of the peaks away from the chosen one
@@ -207,11 +215,12 @@ class RobustTracker(Tracker):
         weighed = self._weigh(image, candidates, predicted, gated=True)
         best, evidence = self._choose(candidates, weighed, predicted)
         state = self._quality.update(evidence, self._quality_settings())
-        result = self._conclude(image, candidates[best], state)
+        refresh = self._refreshes(weighed[best])
+        result = self._conclude(image, candidates[best], state, refresh)
         if state is TrackState.TRACKING:
             side = math.sqrt(self._state[2] * self._state[3])
             self._own.add(weighed[best].similarity, side)
-            if self.robust.tint_slack is not None:
+            if self.robust.tint_slack is not None and refresh:
                 self._own_tint.add(weighed[best].tint, side)
         self.last_decision = Decision('search', tuple(predicted), tuple(weighed), best, evidence.ambiguous,
                                       evidence.looks_right, evidence.jump, result.state)
@@ -315,10 +324,20 @@ class RobustTracker(Tracker):
         self._memory.distractors = (self._memory.distractors + rivals)[-self.robust.max_distractors:]
 
     # --- the decision ----------------------------------------------------------------------
-    def _conclude(self, image: np.ndarray, chosen: Candidate, state: TrackState) -> TrackResult:
+    def _refreshes(self, chosen: WeighedCandidate) -> bool:
+        """Whether a trusted frame on `chosen` may teach the remembered look."""
+        slack = self.robust.tint_update_slack
+        if slack is None or self.robust.tint_slack is None:
+            return True
+        side = math.sqrt(chosen.box_xywh[2] * chosen.box_xywh[3])
+        return chosen.tint >= self._own_tint.bar(0.0, slack, side)
+
+    def _conclude(self, image: np.ndarray, chosen: Candidate, state: TrackState,
+                  refresh: bool = True) -> TrackResult:
         if state is TrackState.TRACKING:
             self._state = self._measured(chosen)
-            self._refresh_look(image)
+            if refresh:
+                self._refresh_look(image)
             if self.robust.distractors:
                 self._remember_rivals(image)
             if self.robust.target_model:
