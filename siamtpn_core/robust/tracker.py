@@ -83,8 +83,8 @@ class RobustConfig:
     # A trusted frame whose chroma likeness lies below the record's floor less this slack refreshes
     # neither the remembered look nor the record: a box sliding onto a look-alike that overlaps the
     # target would teach them its colours, and the bar would follow it. None: every trusted frame does.
-    # With the 5-frame record: the loop's seeds 2000-2049 31 (24) -> 14 (5) switches, real sequences
-    # unchanged (docs/tracking_modes.md).
+    # With the 5-frame record: the loop's seeds 2000-2049 31 (24) -> 18 (11) switches, real sequences
+    # unchanged; 0.15 gives 14 (5) but loses the demo's target in its zoom (docs/tracking_modes.md).
     tint_update_slack: Optional[float] = 0.2
     quality: QualitySettings = field(default_factory=QualitySettings)
 
