@@ -215,7 +215,7 @@ class RobustTracker(Tracker):
         weighed = self._weigh(image, candidates, predicted, gated=True)
         best, evidence = self._choose(candidates, weighed, predicted)
         state = self._quality.update(evidence, self._quality_settings())
-        refresh = self._refreshes(weighed[best])
+        refresh = state is TrackState.TRACKING and self._refreshes(weighed[best])
         result = self._conclude(image, candidates[best], state, refresh)
         if state is TrackState.TRACKING:
             side = math.sqrt(self._state[2] * self._state[3])
@@ -333,7 +333,7 @@ class RobustTracker(Tracker):
         return chosen.tint >= self._own_tint.bar(0.0, slack, side)
 
     def _conclude(self, image: np.ndarray, chosen: Candidate, state: TrackState,
-                  refresh: bool = True) -> TrackResult:
+                  refresh: bool) -> TrackResult:
         if state is TrackState.TRACKING:
             self._state = self._measured(chosen)
             if refresh:
